@@ -184,3 +184,61 @@ def test_many_contacts_per_particle_overflow_the_first_guess(grid):
     found = grainsim.find_contacts(positions, radii, grid=grid)
     assert len(found) == n * (n - 1) // 2
     assert_same_contacts(found, grainsim.find_contacts(positions, radii, grid="brute"), grid)
+
+
+@pytest.mark.parametrize("grid", ["center", "overlap", "hierarchical"])
+def test_one_crowded_chunk_is_searched_again_alone(grid):
+    """200 mutually touching spheres among 12,000 isolated ones overflow one chunk."""
+    side = 23
+    lattice = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1)
+    sparse = 10.0 * lattice.reshape(-1, 3)[:12000].astype(float)
+    rng = np.random.default_rng(8)
+    cluster = np.array([55.0, 55.0, 55.0]) + 0.1 * rng.random((200, 3))
+    positions = np.concatenate([sparse, cluster])
+    perm = rng.permutation(positions.shape[0])
+    positions = positions[perm]
+    radii = np.ones(positions.shape[0])
+    found = grainsim.find_contacts(positions, radii, grid=grid)
+    members = np.sort(np.flatnonzero(perm >= 12000))
+    expect = grainsim.find_contacts(positions[members], radii[members], grid="brute")
+    np.testing.assert_array_equal(found.pairs, members[expect.pairs])
+    np.testing.assert_array_equal(found.distances, expect.distances)
+    assert len(found) == 200 * 199 // 2
+
+
+def test_search_in_chunks_redoes_only_the_overflowed_chunks():
+    from grainsim.contact.pairs import search_in_chunks
+
+    need = np.array([3, 30, 5, 33], dtype=np.int64)  # 63 fit in the 64 free slots
+    calls = []
+
+    def fake_search(buffer):
+        calls.append(buffer.chunks.copy())
+        for c in buffer.chunks:
+            keep = min(need[c], buffer.capacity[c])
+            s = buffer.start[c]
+            buffer.first[s:s + keep] = c
+            buffer.second[s:s + keep] = np.arange(keep) + 100
+            buffer.squared_distance[s:s + keep] = 1.0
+            buffer.count[c] = need[c]
+
+    order = np.array([2, 0, 3, 1], dtype=np.int64)
+    buffer = search_in_chunks(fake_search, np.full(4, 16, dtype=np.int64), order)
+    # First pass everything in the given order, then the two crowded chunks alone.
+    assert [list(c) for c in calls] == [[2, 0, 3, 1], [3, 1]]
+    np.testing.assert_array_equal(buffer.count, need)
+    assert (buffer.capacity >= need).all()
+    for c in range(4):
+        s = buffer.start[c]
+        np.testing.assert_array_equal(buffer.first[s:s + need[c]], c)
+        np.testing.assert_array_equal(buffer.second[s:s + need[c]], np.arange(need[c]) + 100)
+    # Slices never overlap.
+    spans = sorted((buffer.start[c], buffer.start[c] + buffer.capacity[c]) for c in range(4))
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))
+    # Too much for the free space behind the slices: every chunk again, exactly sized.
+    need[:] = [300, 1, 1, 1]
+    calls.clear()
+    buffer = search_in_chunks(fake_search, np.full(4, 16, dtype=np.int64), order)
+    assert [list(c) for c in calls] == [[2, 0, 3, 1], [2, 0, 3, 1]]
+    np.testing.assert_array_equal(buffer.capacity, need)
+    np.testing.assert_array_equal(buffer.first[:300], 0)

@@ -76,10 +76,9 @@ def gather_sorted(positions, radii, keys, order, sorted_xyzr, sorted_keys):
         sorted_keys[p] = keys[i]
 
 
-@njit(cache=True)
-def _lower_bound(values, key):
-    lo = 0
-    hi = values.shape[0]
+@njit(cache=True, inline="always")
+def lower_bound(values, lo, hi, key):
+    """First index in ``values[lo:hi]`` (sorted) whose value is not below ``key``."""
     while lo < hi:
         mid = (lo + hi) >> 1
         if values[mid] < key:
@@ -89,13 +88,17 @@ def _lower_bound(values, key):
     return lo
 
 
-@njit(cache=True)
-def _run(cell_start, sorted_keys, dense, key_first, key_last):
-    """Sorted-index range of the particles with keys in [key_first, key_last]."""
+@njit(cache=True, inline="always")
+def cell_run(cell_start, cell_offset, sorted_keys, key_lo, key_hi, dense, key_first, key_last):
+    """Sorted-index range of the particles with cell keys in ``[key_first, key_last]``.
+
+    Dense grids read it from the per-cell offsets ``cell_start[cell_offset + key]``;
+    sparse ones search the sorted keys ``sorted_keys[key_lo:key_hi]``.
+    """
     if dense:
-        return cell_start[key_first], cell_start[key_last + 1]
-    return (_lower_bound(sorted_keys, key_first),
-            _lower_bound(sorted_keys, key_last + 1))
+        return cell_start[cell_offset + key_first], cell_start[cell_offset + key_last + 1]
+    return (lower_bound(sorted_keys, key_lo, key_hi, key_first),
+            lower_bound(sorted_keys, key_lo, key_hi, key_last + 1))
 
 
 @njit(cache=True, inline="always")
@@ -143,12 +146,50 @@ def test_run(lo, hi, xp, yp, zp, rp, a, xs, ys, zs, rs, order, margin,
     return write, hits
 
 
+@njit(cache=True, inline="always")
+def search_half_stencil(p, ix, iy, iz, nx, ny, nz, xs, ys, zs, rs, order, cell_start,
+                        cell_offset, sorted_keys, key_lo, key_hi, dense, margin,
+                        out_first, out_second, out_d2, write, limit):
+    """Test sorted particle ``p``, in cell ``(ix, iy, iz)``, against its half stencil.
+
+    Because keys are ordered like ``(iz, iy, ix)``, the partners of ``p`` after
+    it in sorted order lie in its own x-row of three cells (after ``p``) or in
+    the rows ``(dz, dy) = (0, 1), (1, -1), (1, 0), (1, 1)``, each one
+    contiguous run.  Shared by the center grid and every level of the
+    hierarchical grid.  Returns ``(write, hits, candidates)``.
+    """
+    x0 = max(ix - 1, 0)
+    x1 = min(ix + 1, nx - 1)
+    xp = xs[p]
+    yp = ys[p]
+    zp = zs[p]
+    rp = rs[p]
+    a = order[p]
+    nxy = nx * ny
+    found = 0
+    tested = 0
+    for row in range(5):
+        jy = iy + (1 if row == 1 else (row - 3 if row > 1 else 0))
+        jz = iz + (1 if row > 1 else 0)
+        if jy < 0 or jy >= ny or jz >= nz:
+            continue
+        base = jz * nxy + jy * nx
+        lo, hi = cell_run(cell_start, cell_offset, sorted_keys, key_lo, key_hi, dense,
+                          base + x0, base + x1)
+        if row == 0:
+            lo = p + 1
+        tested += hi - lo
+        write, hits = test_run(lo, hi, xp, yp, zp, rp, a, xs, ys, zs, rs, order, margin,
+                               out_first, out_second, out_d2, write, limit)
+        found += hits
+    return write, found, tested
+
+
 @njit(cache=True, parallel=True)
 def _search(sorted_xyzr, sorted_keys, order, cell_start, dense, origin, cell_size, nx, ny, nz,
-            margin, chunk, out_first, out_second, out_d2, out_start, out_capacity, out_count,
-            candidates):
+            margin, chunk, chunk_ids, out_first, out_second, out_d2, out_start, out_capacity,
+            out_count, candidates):
     n = sorted_keys.shape[0]
-    nxy = nx * ny
     ox = origin[0]
     oy = origin[1]
     oz = origin[2]
@@ -156,38 +197,23 @@ def _search(sorted_xyzr, sorted_keys, order, cell_start, dense, origin, cell_siz
     ys = sorted_xyzr[1]
     zs = sorted_xyzr[2]
     rs = sorted_xyzr[3]
-    for c in prange(out_start.shape[0]):
+    for t in prange(chunk_ids.shape[0]):
+        c = chunk_ids[t]
         write = out_start[c]
         limit = write + out_capacity[c]
         found = 0
         tested = 0
         for p in range(c * chunk, min((c + 1) * chunk, n)):
-            xp = xs[p]
-            yp = ys[p]
-            zp = zs[p]
             # Recomputed from the position rather than decoded from the key:
             # two 64-bit divisions cost more than the whole formula.
-            ix = cell_coordinate(xp, ox, cell_size, nx)
-            iy = cell_coordinate(yp, oy, cell_size, ny)
-            iz = cell_coordinate(zp, oz, cell_size, nz)
-            x0 = max(ix - 1, 0)
-            x1 = min(ix + 1, nx - 1)
-            rp = rs[p]
-            a = order[p]
-            for row in range(5):
-                # Own row (after p), then rows (dz, dy) = (0, 1), (1, -1), (1, 0), (1, 1).
-                jy = iy + (1 if row == 1 else (row - 3 if row > 1 else 0))
-                jz = iz + (1 if row > 1 else 0)
-                if jy < 0 or jy >= ny or jz >= nz:
-                    continue
-                base = jz * nxy + jy * nx
-                lo, hi = _run(cell_start, sorted_keys, dense, base + x0, base + x1)
-                if row == 0:
-                    lo = p + 1
-                tested += hi - lo
-                write, hits = test_run(lo, hi, xp, yp, zp, rp, a, xs, ys, zs, rs, order,
-                                       margin, out_first, out_second, out_d2, write, limit)
-                found += hits
+            ix = cell_coordinate(xs[p], ox, cell_size, nx)
+            iy = cell_coordinate(ys[p], oy, cell_size, ny)
+            iz = cell_coordinate(zs[p], oz, cell_size, nz)
+            write, hits, tests = search_half_stencil(
+                p, ix, iy, iz, nx, ny, nz, xs, ys, zs, rs, order, cell_start, 0,
+                sorted_keys, 0, n, dense, margin, out_first, out_second, out_d2, write, limit)
+            found += hits
+            tested += tests
         out_count[c] = found
         candidates[c] = tested
 
@@ -326,11 +352,11 @@ class CenterGrid:
         def search(buffer: PairBuffer) -> None:
             _search(self.sorted_xyzr, self.sorted_keys, self.order, self.cell_start,
                     self.dense, self.layout.origin, self.layout.cell_size, nx, ny, nz,
-                    self.margin, CHUNK,
+                    self.margin, CHUNK, buffer.chunks,
                     buffer.first, buffer.second, buffer.squared_distance, buffer.start,
                     buffer.capacity, buffer.count, candidates)
 
-        buffer = search_in_chunks(search, chunks, 4 * CHUNK)
+        buffer = search_in_chunks(search, np.full(chunks, 4 * CHUNK, dtype=np.int64))
         stats["candidates"] = int(candidates.sum())
         stats["occupied_cells"] = self.occupied
         result = collect_pairs(buffer, self.n, stats)

@@ -123,7 +123,7 @@ from typing import Any, Sequence
 import numpy as np
 from numba import njit, prange
 
-from .center import cell_coordinate, gather_sorted, test_run
+from .center import cell_coordinate, cell_run, gather_sorted, search_half_stencil, test_run
 from .layout import GridLayout, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import DENSE_CELLS_CONSTANT, DENSE_CELLS_PER_ENTRY, sort_by_key, use_dense_cells
@@ -620,29 +620,6 @@ def _sum_of_squared_counts(cell_start, lo, hi):
 # --------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _lower_bound(values, lo, hi, key):
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if values[mid] < key:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True, inline="always")
-def _run(level, key_first, key_last, dense, cell_base, cell_start, sorted_keys, level_start):
-    """Sorted-index range of the particles of ``level`` with keys in [first, last]."""
-    if dense[level]:
-        base = cell_base[level]
-        return cell_start[base + key_first], cell_start[base + key_last + 1]
-    lo = level_start[level]
-    hi = level_start[level + 1]
-    return (_lower_bound(sorted_keys, lo, hi, key_first),
-            _lower_bound(sorted_keys, lo, hi, key_last + 1))
-
-
-@njit(cache=True, inline="always")
 def _axis_range(x, reach, origin, cell, slack, n):
     """Clamped cell range of ``[x - reach, x + reach]``; ``lo > hi`` when it misses the grid."""
     t = (x - origin) / cell
@@ -658,62 +635,56 @@ def _axis_range(x, reach, origin, cell, slack, n):
 @njit(cache=True, parallel=True)
 def _search(sorted_xyzr, sorted_keys, order, level_start, shapes, origins, cells, slacks,
             reaches, dense, cell_base, cell_start, margin, top_down,
-            chunk_bounds, chunk_order, out_first, out_second, out_d2, out_start,
+            chunk_bounds, chunk_ids, out_first, out_second, out_d2, out_start,
             out_capacity, out_count, candidates):
     nlevels = level_start.shape[0] - 1
     xs = sorted_xyzr[0]
     ys = sorted_xyzr[1]
     zs = sorted_xyzr[2]
     rs = sorted_xyzr[3]
-    for t in prange(out_start.shape[0]):
-        c = chunk_order[t]
+    for t in prange(chunk_ids.shape[0]):
+        c = chunk_ids[t]
         write = out_start[c]
         limit = write + out_capacity[c]
         found = 0
         tested = 0
         p_lo = chunk_bounds[c]
         p_hi = chunk_bounds[c + 1]
+        # Chunks never straddle levels: the level's geometry is loaded once.
         level = 0
         while level_start[level + 1] <= p_lo:
             level += 1
+        nx = shapes[level, 0]
+        ny = shapes[level, 1]
+        nz = shapes[level, 2]
+        ox = origins[level, 0]
+        oy = origins[level, 1]
+        oz = origins[level, 2]
+        cell = cells[level]
+        level_dense = dense[level]
+        offset = cell_base[level]
+        key_lo = level_start[level]
+        key_hi = level_start[level + 1]
+        k_lo, k_hi = (0, level) if top_down else (level + 1, nlevels)
         for p in range(p_lo, p_hi):
-            while level_start[level + 1] <= p:
-                level += 1
-            nx = shapes[level, 0]
-            ny = shapes[level, 1]
-            nz = shapes[level, 2]
-            nxy = nx * ny
+            # The formula that sorted p into its cell (no 64-bit divisions).
+            ix = cell_coordinate(xs[p], ox, cell, nx)
+            iy = cell_coordinate(ys[p], oy, cell, ny)
+            iz = cell_coordinate(zs[p], oz, cell, nz)
+            # Own level: the half stencil, exactly as in the center grid.
+            write, hits, tests = search_half_stencil(
+                p, ix, iy, iz, nx, ny, nz, xs, ys, zs, rs, order, cell_start, offset,
+                sorted_keys, key_lo, key_hi, level_dense, margin, out_first, out_second,
+                out_d2, write, limit)
+            found += hits
+            tested += tests
+            # Other levels, finer ones (top-down) or coarser ones (bottom-up):
+            # the cells overlapping the cube of half width r_p + R_k + margin.
             xp = xs[p]
             yp = ys[p]
             zp = zs[p]
-            # The formula that sorted p into its cell (no 64-bit divisions).
-            ix = cell_coordinate(xp, origins[level, 0], cells[level], nx)
-            iy = cell_coordinate(yp, origins[level, 1], cells[level], ny)
-            iz = cell_coordinate(zp, origins[level, 2], cells[level], nz)
-            x0 = max(ix - 1, 0)
-            x1 = min(ix + 1, nx - 1)
             rp = rs[p]
             a = order[p]
-            # Own level: half stencil, the own row (after p) and the rows
-            # (dz, dy) = (0, 1), (1, -1), (1, 0), (1, 1), each one contiguous run.
-            for row in range(5):
-                jy = iy + (1 if row == 1 else (row - 3 if row > 1 else 0))
-                jz = iz + (1 if row > 1 else 0)
-                if jy < 0 or jy >= ny or jz >= nz:
-                    continue
-                base = jz * nxy + jy * nx
-                lo, hi = _run(level, base + x0, base + x1, dense, cell_base, cell_start,
-                              sorted_keys, level_start)
-                if row == 0:
-                    lo = p + 1
-                tested += hi - lo
-                write, hits = test_run(lo, hi, xp, yp, zp, rp, a, xs, ys, zs, rs, order,
-                                        margin, out_first, out_second,
-                                        out_d2, write, limit)
-                found += hits
-            # Other levels, finer ones (top-down) or coarser ones (bottom-up):
-            # the cells overlapping the cube of half width r_p + R_k + margin.
-            k_lo, k_hi = (0, level) if top_down else (level + 1, nlevels)
             for k in range(k_lo, k_hi):
                 reach = ((rp + reaches[k]) + margin) * _REACH_WIDENING
                 ck = cells[k]
@@ -730,15 +701,19 @@ def _search(sorted_xyzr, sorted_keys, order, level_start, shapes, origins, cells
                 if az0 > az1:
                     continue
                 kxy = kx * ky
+                k_dense = dense[k]
+                k_offset = cell_base[k]
+                k_first = level_start[k]
+                k_last = level_start[k + 1]
                 for jz in range(az0, az1 + 1):
                     for jy in range(ay0, ay1 + 1):
                         base = jz * kxy + jy * kx
-                        lo, hi = _run(k, base + ax0, base + ax1, dense, cell_base,
-                                      cell_start, sorted_keys, level_start)
+                        lo, hi = cell_run(cell_start, k_offset, sorted_keys, k_first, k_last,
+                                          k_dense, base + ax0, base + ax1)
                         tested += hi - lo
                         write, hits = test_run(lo, hi, xp, yp, zp, rp, a, xs, ys, zs, rs,
-                                                order, margin, out_first,
-                                                out_second, out_d2, write, limit)
+                                               order, margin, out_first, out_second, out_d2,
+                                               write, limit)
                         found += hits
         out_count[c] = found
         candidates[c] = tested
@@ -1129,10 +1104,11 @@ class HierarchicalGrid:
             _search(self.sorted_xyzr, self.sorted_keys, self.order, self.level_start,
                     self.shapes, self.origins, self.cells, self.slacks, self.reaches,
                     self.dense, self.cell_base, self.cell_start, self.margin,
-                    top_down, chunk_bounds, chunk_order, buffer.first, buffer.second, buffer.squared_distance,
+                    top_down, chunk_bounds, buffer.chunks, buffer.first, buffer.second, buffer.squared_distance,
                     buffer.start, buffer.capacity, buffer.count, candidates)
 
-        buffer = search_in_chunks(search, chunks, 2 * CHUNK)
+        # A first guess of 4 pairs per particle; overflowing chunks are redone.
+        buffer = search_in_chunks(search, 4 * np.diff(chunk_bounds) + 64, chunk_order)
         stats["candidates"] = int(candidates.sum())
         result = collect_pairs(buffer, self.n, stats)
         stats["query_seconds"] = time.perf_counter() - t0

@@ -263,8 +263,8 @@ def _run_starts(sorted_keys, starts):
 
 @njit(cache=True, parallel=True)
 def _search(entry_xyzr, entry_lower, entry_particle, cell_keys, cell_offsets, nx, ny, margin,
-            chunk, out_first, out_second, out_d2, out_start, out_capacity, out_count,
-            candidates, encounters):
+            chunk, chunk_ids, out_first, out_second, out_d2, out_start, out_capacity,
+            out_count, candidates, encounters):
     ncells = cell_keys.shape[0]
     nxy = nx * ny
     xs = entry_xyzr[0]
@@ -274,7 +274,8 @@ def _search(entry_xyzr, entry_lower, entry_particle, cell_keys, cell_offsets, nx
     lx = entry_lower[0]
     ly = entry_lower[1]
     lz = entry_lower[2]
-    for c in prange(out_start.shape[0]):
+    for t in prange(chunk_ids.shape[0]):
+        c = chunk_ids[t]
         write = out_start[c]
         limit = write + out_capacity[c]
         found = 0
@@ -479,11 +480,11 @@ class OverlapGrid:
 
         def search(buffer: PairBuffer) -> None:
             _search(self.entry_xyzr, self.entry_lower, self.entry_particle, self.cell_keys,
-                    self.cell_offsets, nx, ny, self.margin, CHUNK,
+                    self.cell_offsets, nx, ny, self.margin, CHUNK, buffer.chunks,
                     buffer.first, buffer.second, buffer.squared_distance, buffer.start,
                     buffer.capacity, buffer.count, candidates, encounters)
 
-        buffer = search_in_chunks(search, chunks, per_chunk)
+        buffer = search_in_chunks(search, np.full(chunks, per_chunk, dtype=np.int64))
         stats["candidates"] = int(candidates.sum())
         stats["encounters"] = int(encounters.sum())
         result = collect_pairs(buffer, self.n, stats)

@@ -76,14 +76,17 @@ class PairBuffer:
 
     Attributes
     ----------
-    first, second : int64 arrays, shape (capacity,)
+    first, second : int64 arrays, shape (size,)
         Pair ends in input numbering, ``first < second``.
-    squared_distance : float64 array, shape (capacity,)
+    squared_distance : float64 array, shape (size,)
         Squared centre distance of each pair (the square root is taken once the
         pairs are sorted).
     start, capacity, count : int64 arrays, shape (chunks,)
         Where each chunk's slice begins, how much it holds, and how many pairs
         the chunk found (which may exceed its capacity).
+    chunks : int64 array
+        The chunks the next search pass must fill, in the order to visit them
+        (all chunks on the first pass, the overflowed ones on a retry).
     """
 
     first: np.ndarray
@@ -92,39 +95,68 @@ class PairBuffer:
     start: np.ndarray
     capacity: np.ndarray
     count: np.ndarray
+    chunks: np.ndarray
 
     @classmethod
-    def allocate(cls, capacity: np.ndarray) -> "PairBuffer":
-        capacity = np.asarray(capacity, dtype=np.int64)
+    def allocate(cls, capacity: np.ndarray, spare: int = 0,
+                 chunks: np.ndarray | None = None) -> "PairBuffer":
+        """Slices of ``capacity`` pairs per chunk, back to back, then ``spare`` free slots."""
+        capacity = np.asarray(capacity, dtype=np.int64).copy()
         start = np.zeros(capacity.shape[0], dtype=np.int64)
         np.cumsum(capacity[:-1], out=start[1:])
-        total = int(capacity.sum())
+        total = int(capacity.sum()) + int(spare)
+        if chunks is None:
+            chunks = np.arange(capacity.shape[0], dtype=np.int64)
         return cls(np.empty(total, np.int64), np.empty(total, np.int64),
                    np.empty(total, np.float64), start, capacity,
-                   np.zeros(capacity.shape[0], np.int64))
+                   np.zeros(capacity.shape[0], np.int64), np.asarray(chunks, np.int64))
 
     def overflowed(self) -> bool:
         return bool((self.count > self.capacity).any())
 
 
-def search_in_chunks(search: Callable[[PairBuffer], None], chunks: int,
-                     guess_per_chunk: int) -> PairBuffer:
-    """Run ``search`` over a chunked buffer, once more with exact sizes if needed.
+def search_in_chunks(search: Callable[[PairBuffer], None], capacity: np.ndarray,
+                     chunk_order: np.ndarray | None = None) -> PairBuffer:
+    """Run ``search`` over a chunked buffer; chunks that overflow are searched again.
+
+    The buffer is allocated with as much free space again behind the slices
+    (untouched memory costs nothing until written).  A chunk that finds more
+    pairs than its slice holds has counted them all, so only the overflowed
+    chunks are searched a second time, into exactly sized slices in the free
+    space; if that space is too small, every chunk is searched again with exact
+    sizes.  Which slice a chunk's pairs land in never changes the sorted result.
 
     Parameters
     ----------
     search : callable
-        Fills a :class:`PairBuffer` given to it (its ``count`` is reset to 0).
-    chunks : int
-        Number of chunks the search splits its work into.
-    guess_per_chunk : int
-        Slice size of the first attempt.
+        Fills the chunks ``buffer.chunks`` of the :class:`PairBuffer` given to it,
+        setting their ``count``.
+    capacity : int64 array, shape (chunks,)
+        Slice size of each chunk on the first pass (a guess).
+    chunk_order : int64 array, shape (chunks,), optional
+        Order in which the search visits the chunks (load balancing); default
+        ascending.
     """
-    buffer = PairBuffer.allocate(np.full(chunks, max(16, guess_per_chunk), np.int64))
+    capacity = np.maximum(np.asarray(capacity, dtype=np.int64), 16)
+    total = int(capacity.sum())
+    buffer = PairBuffer.allocate(capacity, spare=total, chunks=chunk_order)
+    everything = buffer.chunks
     search(buffer)
-    if buffer.overflowed():
-        buffer = PairBuffer.allocate(buffer.count.copy())
+    over = buffer.count > buffer.capacity
+    if over.any():
+        need = buffer.count[over]
+        if int(need.sum()) <= buffer.first.shape[0] - total:
+            start = np.empty(need.shape[0], dtype=np.int64)
+            start[0] = total
+            np.cumsum(need[:-1], out=start[1:])
+            start[1:] += total
+            buffer.start[over] = start
+            buffer.capacity[over] = need
+            buffer.chunks = everything[over[everything]]
+        else:
+            buffer = PairBuffer.allocate(buffer.count, chunks=everything)
         search(buffer)
+        buffer.chunks = everything
     return buffer
 
 
