@@ -51,7 +51,8 @@ import numpy as np
 from .center import CenterGrid
 from .hierarchical import (COST_WEIGHTS, HierarchicalGrid, LevelPlan, _box_and_radius_range,
                            plan_levels)
-from .overlap import OverlapGrid, default_cell_size, estimate_overlap_cost
+from .overlap import OverlapGrid, best_cell_size, overlap_model, radius_classes
+from .overlap import cost_weights as overlap_cost_weights
 from .pairs import Contacts
 from .validation import validate_cell_size, validate_margin, validate_particles
 
@@ -63,13 +64,6 @@ OVERLAP_WEIGHTS = {"overlap_particle_ns": 0.0, "entry_ns": 150.0, "encounter_ns"
 #: The center grid is chosen over a hierarchical grid expected to be faster by
 #: less than this fraction.
 PREFER_SIMPLER = 0.05
-
-#: Fixed extra cost (ns per particle) of the hierarchical grid over the center
-#: grid that the level recipe's work function does not count (level
-#: assignment, per-level layouts, the extra passes): measured as one-level
-#: hierarchical minus center on equal spheres, N = 200,000 (135 ns with 1
-#: thread, 89 with 2, on a 2-core x86-64 machine).
-HIERARCHICAL_OVERHEAD_NS = 110.0
 
 #: Grids spanning more cells than this are not considered (keys must fit int64).
 MAX_BUILDABLE_CELLS = 2.0**61
@@ -91,14 +85,16 @@ def _overlap_estimate(radii: np.ndarray, margin: float, extent: np.ndarray,
     box = extent + 2.0 * float(half_widths.max())
     w = dict(COST_WEIGHTS)
     w.update(OVERLAP_WEIGHTS)
-    weights = {"particle_ns": w["overlap_particle_ns"], "entry_ns": w["entry_ns"],
-               "encounter_ns": w["encounter_ns"], "cell_ns": w["cell_ns"]}
+    weights = np.array([w["overlap_particle_ns"], w["entry_ns"], w["encounter_ns"],
+                        w["cell_ns"]])
+    values, counts = radius_classes(half_widths)
     # The size is the 1-Particle:N-Cells grid's own default, so that choosing
     # "overlap" here means exactly what grid="overlap" builds.
-    size = float(cell_size) if cell_size is not None else default_cell_size(half_widths, box)
-    best = estimate_overlap_cost(half_widths, box, size, weights)
-    return {"cell_size": size, "entries": best["entries"], "cells": best["cells"],
-            "candidates": best["encounters"], "cost_ns": best["cost_ns"]}
+    size = (float(cell_size) if cell_size is not None
+            else best_cell_size(values, counts, box, overlap_cost_weights()))
+    cost, entries, cells, encounters = overlap_model(values, counts, box, size, weights)
+    return {"cell_size": size, "entries": entries, "cells": cells,
+            "candidates": encounters, "cost_ns": cost}
 
 
 def estimate_grid_costs(positions: np.ndarray, radii: np.ndarray, margin: float = 0.0,
@@ -139,8 +135,7 @@ def estimate_grid_costs(positions: np.ndarray, radii: np.ndarray, margin: float 
                                  "level_particles": list(e["particles"]),
                                  "entries": e["entries"], "cells": e["cells"],
                                  "candidates": e["candidates"], "row_lookups": e["row_lookups"],
-                                 "cost_ns": e["cost_ns"]
-                                 + HIERARCHICAL_OVERHEAD_NS * radii.shape[0]}
+                                 "cost_ns": e["cost_ns"]}
     estimates["overlap"] = _overlap_estimate(radii, margin, extent, cell_size)
     # A grid whose cells would overflow int64 keys cannot be built (it would
     # raise); the hierarchical recipe never chooses such cells.

@@ -201,7 +201,10 @@ def _enlarged_cell_size_limit(extent, smallest, limit):
     hi = smallest
     for a in range(3):
         hi = max(hi, 2.0 * extent[a] + smallest)
+    # Geometric bisection until lo and hi are neighbouring doubles (~60 steps).
     for _ in range(100):
+        if hi <= lo * (1.0 + 4.0 * _EPS):
+            break
         mid = math.sqrt(lo * hi)
         if _cells_spanned(extent, mid) <= limit:
             hi = mid
@@ -239,33 +242,42 @@ def _level_geometry(n, top, floor_size, enlarge, extent, weights):
 
 @njit(cache=True)
 def _plan_cost(bounds, nlevels, p0, p1, p2, p3, top_of, extent, floor_size, enlarge,
-               weights, top_down, out):
+               weights, top_down, out, scratch, geometry):
     """Model cost (ns) of the levels ``bins[bounds[l]:bounds[l + 1]]``.
 
     ``out`` (4,) receives total cost, own-level candidates, cross-level
-    candidates and row lookups.
+    candidates and row lookups; ``scratch`` (6, >= nlevels) is work space
+    (the optimiser calls this thousands of times: no allocation here) and
+    ``geometry`` (bins + 1, bins + 1, 4) a memo of every level's geometry by its
+    first and end bin (NaN where not yet computed).
     """
     particle_ns = weights[0]
     candidate_ns = weights[3]
     level_ns = weights[4]
-    cells = np.empty(nlevels)
-    occ = np.empty(nlevels)
-    rows = np.empty(nlevels)
-    tops = np.empty(nlevels)
-    counts = np.empty(nlevels)
-    builds = np.empty(nlevels)
+    cells = scratch[0]
+    occ = scratch[1]
+    rows = scratch[2]
+    tops = scratch[3]
+    counts = scratch[4]
+    builds = scratch[5]
     for l in range(nlevels):
         lo = bounds[l]
         hi = bounds[l + 1]
         counts[l] = p0[hi] - p0[lo]
         tops[l] = top_of[hi]
         if counts[l] > 0.0:
-            cell, occupancy, row, build = _level_geometry(counts[l], tops[l], floor_size,
-                                                          enlarge, extent, weights)
-            cells[l] = cell
-            occ[l] = occupancy
-            rows[l] = row
-            builds[l] = build
+            # A level's geometry depends only on its bins: computed once.
+            if np.isnan(geometry[lo, hi, 0]):
+                cell, occupancy, row, build = _level_geometry(counts[l], tops[l], floor_size,
+                                                              enlarge, extent, weights)
+                geometry[lo, hi, 0] = cell
+                geometry[lo, hi, 1] = occupancy
+                geometry[lo, hi, 2] = row
+                geometry[lo, hi, 3] = build
+            cells[l] = geometry[lo, hi, 0]
+            occ[l] = geometry[lo, hi, 1]
+            rows[l] = geometry[lo, hi, 2]
+            builds[l] = geometry[lo, hi, 3]
     cost = 0.0
     own_candidates = 0.0
     cross_candidates = 0.0
@@ -314,6 +326,8 @@ def _optimise(p0, p1, p2, p3, top_of, extent, floor_size, enlarge, weights, max_
     """
     nbins = p0.shape[0] - 1
     out = np.empty(4)
+    scratch = np.empty((6, max_levels + 1))
+    geometry = np.full((nbins + 1, nbins + 1, 4), np.nan)
     best_levels = 0
     best_cost = np.inf
     worse_in_a_row = 0
@@ -322,7 +336,7 @@ def _optimise(p0, p1, p2, p3, top_of, extent, floor_size, enlarge, weights, max_
         for l in range(nlevels + 1):
             bounds[l] = (l * nbins) // nlevels
         cost = _plan_cost(bounds, nlevels, p0, p1, p2, p3, top_of, extent, floor_size,
-                          enlarge, weights, top_down, out)
+                          enlarge, weights, top_down, out, scratch, geometry)
         for _sweep in range(32):
             improved = False
             for j in range(1, nlevels):
@@ -333,7 +347,8 @@ def _optimise(p0, p1, p2, p3, top_of, extent, floor_size, enlarge, weights, max_
                         continue
                     bounds[j] = cand
                     trial = _plan_cost(bounds, nlevels, p0, p1, p2, p3, top_of, extent,
-                                       floor_size, enlarge, weights, top_down, out)
+                                       floor_size, enlarge, weights, top_down, out, scratch,
+                                       geometry)
                     if trial < cost * (1.0 - 1e-12):
                         cost = trial
                         best_here = cand
@@ -351,7 +366,7 @@ def _optimise(p0, p1, p2, p3, top_of, extent, floor_size, enlarge, weights, max_
             if worse_in_a_row >= 2:
                 break
     _plan_cost(best_bounds, best_levels, p0, p1, p2, p3, top_of, extent, floor_size,
-               enlarge, weights, top_down, best_out)
+               enlarge, weights, top_down, best_out, scratch, geometry)
     return best_levels
 
 

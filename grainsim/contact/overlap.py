@@ -61,6 +61,17 @@ COST_WEIGHTS = {"particle_ns": 0.0, "entry_ns": 25.0, "encounter_ns": 3.4, "cell
 _CLASSES = 128
 
 
+@njit(cache=True)
+def _class_histogram(half_widths, stride, smallest, scale, counts, sums):
+    """Counts and sums of every ``stride``-th half width per log class."""
+    top = counts.shape[0] - 1
+    for i in range(0, half_widths.shape[0], stride):
+        a = half_widths[i]
+        k = min(int(math.log(a / smallest) * scale), top)
+        counts[k] += 1.0
+        sums[k] += a
+
+
 def radius_classes(half_widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Histogram of half widths in log-spaced classes.
 
@@ -78,13 +89,15 @@ def radius_classes(half_widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # A deterministic strided sample of at most ~65,000 stands for the rest; the
     # extremes are always kept.
     stride = max(1, n // 65536)
-    sample = np.concatenate((half_widths[::stride], [smallest, largest]))
     scale = _CLASSES / math.log(largest / smallest)
-    which = np.minimum((np.log(sample / smallest) * scale).astype(np.int64), _CLASSES - 1)
-    counts = np.bincount(which, minlength=_CLASSES) * (n / sample.shape[0])
-    sums = np.bincount(which, weights=sample, minlength=_CLASSES)
+    counts = np.zeros(_CLASSES)
+    sums = np.zeros(_CLASSES)
+    _class_histogram(half_widths, stride, smallest, scale, counts, sums)
+    _class_histogram(np.array([smallest, largest]), 1, smallest, scale, counts, sums)
+    sampled = float(counts.sum())
+    counts *= n / sampled
     keep = counts > 0
-    sums[keep] *= n / sample.shape[0]
+    sums[keep] *= n / sampled
     return sums[keep] / counts[keep], counts[keep]
 
 
@@ -126,7 +139,8 @@ def overlap_model(values, counts, extent, size, weights):
     return cost, entries, cells, encounters
 
 
-def _weights(weights: dict[str, float] | None) -> np.ndarray:
+def cost_weights(weights: dict[str, float] | None = None) -> np.ndarray:
+    """(4,) array of :data:`COST_WEIGHTS` with ``weights`` overriding, for :func:`overlap_model`."""
     w = dict(COST_WEIGHTS)
     w.update(weights or {})
     return np.array([w["particle_ns"], w["entry_ns"], w["encounter_ns"], w["cell_ns"]])
@@ -160,7 +174,7 @@ def estimate_overlap_cost(half_widths: np.ndarray, extent: np.ndarray, cell_size
     """
     values, counts = radius_classes(half_widths)
     cost, entries, cells, encounters = overlap_model(
-        values, counts, np.asarray(extent, np.float64), float(cell_size), _weights(weights))
+        values, counts, np.asarray(extent, np.float64), float(cell_size), cost_weights(weights))
     return {"entries": entries, "cells": cells, "encounters": encounters, "cost_ns": cost}
 
 
@@ -183,12 +197,19 @@ def default_cell_size(half_widths: np.ndarray, extent: np.ndarray,
         Overrides of :data:`COST_WEIGHTS`.
     """
     values, counts = radius_classes(half_widths)
-    extent = np.asarray(extent, np.float64)
-    w = _weights(weights)
+    return best_cell_size(values, counts, np.asarray(extent, np.float64), cost_weights(weights))
+
+
+def best_cell_size(values: np.ndarray, counts: np.ndarray, extent: np.ndarray,
+                   weights: np.ndarray) -> float:
+    """The minimiser behind :func:`default_cell_size`, given the radius classes.
+
+    ``weights`` is the (4,) array of :func:`overlap_model`.
+    """
     smallest, largest = float(values[0]), float(values[-1])
     best_size, best_cost = 2.0 * largest, math.inf
     for size in np.geomspace(2.0 * smallest, 8.0 * largest, 64):
-        cost, entries, _, _ = overlap_model(values, counts, extent, float(size), w)
+        cost, entries, _, _ = overlap_model(values, counts, extent, float(size), weights)
         if entries <= MAX_ENTRIES / 4 and cost < best_cost:
             best_size, best_cost = float(size), cost
     return best_size
