@@ -91,6 +91,10 @@ def time_case(positions: np.ndarray, radii: np.ndarray, grids: tuple[str, ...],
     times: dict[str, list[float]] = {g: [] for g in grids}
     info: dict[str, dict] = {}
     reference = None
+    for g in grids:
+        # One untimed run per grid and case: the first large allocations of a
+        # process (page faults, allocator growth) would otherwise land on one grid.
+        grainsim.find_contacts(positions, radii, grid=g)
     for _ in range(repeats):
         for g in grids:
             t0 = time.perf_counter()
@@ -123,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[200_000, 1_000_000])
     parser.add_argument("--threads", type=int, nargs="+", default=[2, 1])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--distributions", nargs="+", default=list(DISTRIBUTIONS))
     parser.add_argument("--grids", nargs="+", default=list(GRIDS))
     parser.add_argument("--solid-fraction", type=float, default=0.5)
