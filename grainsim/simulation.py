@@ -13,13 +13,13 @@ How a step runs (see :mod:`grainsim.physics.integrator`): half kick and drift;
 the pair list is rebuilt with a Verlet skin when some particle has moved more
 than half the skin since the last build (every step when ``skin == 0``);
 particle–wall forces (sparse: only particles touching a wall store anything),
-then one parallel pass per particle that evaluates the particle's own
-candidate pairs in stable-id order of the partner (each pair in its canonical
-orientation, so both bodies see the same bits; no per-pair force storage),
-sums them with the walls and gravity, and applies the second half kick
-(:func:`grainsim.physics.integrator.forces_kick`).  Timers: ``integration`` is
-the first half kick and drift, ``walls`` the wall pass, ``forces`` the fused
-pair-force, sum and second-kick pass.  Every few rebuilds the particles are reordered internally
+then every candidate pair evaluated once, in parallel, in its canonical
+orientation (:func:`grainsim.physics.contact_models.pair_forces`, forces and
+torques stored per pair), then one parallel pass per particle that adds its
+pairs' stored terms in stable-id order of the partner, the walls and gravity,
+and applies the second half kick (:func:`grainsim.physics.integrator.gather_kick`).
+Timers: ``integration`` is the first half kick and drift, ``walls`` the wall
+pass, ``forces`` the pair pass plus the sum and second kick.  Every few rebuilds the particles are reordered internally
 by grid cell for memory locality; results do not depend on that order, on the
 grid, on the skin or on the thread count, bit for bit.
 
@@ -40,9 +40,9 @@ import numpy as np
 from numba import njit, prange
 
 from .contact import GRIDS, find_contacts
-from .physics.contact_models import MODELS, pair_elastic_energy
+from .physics.contact_models import MODELS, PAIR_COLUMNS, pair_elastic_energy, pair_forces
 from .physics.history import PairList, build_pair_list, carry_history
-from .physics.integrator import forces_kick, kick_drift
+from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables
 from .physics.timestep import default_time_step
 from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
@@ -306,7 +306,7 @@ class Simulation:
         self._t = np.zeros((n, 3))
         self._active = np.ones(n, np.bool_)
         # Wall springs, sparse per particle: _wall_flag[i] False means all zero
-        # (and _wall_buf[i] unused); see grainsim.physics.integrator.forces_kick.
+        # (and _wall_buf[i] unused); see grainsim.physics.walls.wall_forces_sparse.
         self._wall_buf = np.zeros((n, nw, 3))
         self._wall_flag = np.zeros(n, np.bool_)
         self._spare = [np.empty((n, 3)) for _ in range(5)] + [np.empty(n, np.bool_),
@@ -320,6 +320,7 @@ class Simulation:
         self._wall_ratio = np.empty(n)
         self._pairs: PairList | None = None
         self._history_buffers = [np.empty((0, 3)), np.empty((0, 3))]
+        self._pair_store = np.empty((0, PAIR_COLUMNS))
         self._history_current = 0
         self._callbacks: list[_Callback] = []
         self._ready = False
@@ -595,6 +596,12 @@ class Simulation:
             self._history_buffers[spare] = np.empty((max(m + m // 4, 64), 3))
         return self._history_buffers[spare][:m]
 
+    def _pair_result(self, m: int) -> np.ndarray:
+        """Scratch rows for the pair pass's results (see ``pair_forces``), ``m`` of them."""
+        if self._pair_store.shape[0] < m:
+            self._pair_store = np.empty((max(m + m // 4, 64), PAIR_COLUMNS))
+        return self._pair_store[:m]
+
     def _commit_history(self, pairs: PairList, history_out: np.ndarray) -> None:
         pairs.history = history_out
         self._history_current = 1 - self._history_current
@@ -603,7 +610,7 @@ class Simulation:
                 inv_inertia, types, pairs: PairList, history_out, wall_flag_in, wall_in,
                 wall_flag_out, wall_out, update: bool, forces, torques, kick: bool,
                 new_velocities, new_omegas) -> int:
-        """Wall forces, then pair forces, per-particle sum and kick in one pass.
+        """Wall forces, pair forces (each pair once), then the per-particle sum and kick.
 
         Returns the bad particle's stable id, or N.
         """
@@ -615,12 +622,15 @@ class Simulation:
                            wall_in, wall_flag_out, wall_out, self._wall_force,
                            self._wall_torque, self._wall_ratio)
         t1 = time.perf_counter()
-        bad = forces_kick(self._model_code, pairs.neighbor_start, pairs.neighbor_entry,
-                          pairs.first, pairs.second, positions, velocities, omegas, radii,
-                          masses, inv_mass, inv_inertia, types, active, ids, self._props,
-                          self.dt, update, pairs.history, history_out, wall_flag_out,
-                          self._wall_force, self._wall_torque, self._wall_ratio, self.gravity,
-                          kick, self.max_overlap, forces, torques, new_velocities, new_omegas)
+        result = self._pair_result(len(pairs))
+        pair_forces(self._model_code, pairs.first, pairs.second, positions, velocities,
+                    omegas, radii, masses, types, active, self._props, self.dt, update,
+                    pairs.history, history_out, result)
+        bad = gather_kick(pairs.neighbor_start, pairs.neighbor_entry, result, positions,
+                          velocities, omegas, masses, inv_mass, inv_inertia, active, ids,
+                          wall_flag_out, self._wall_force, self._wall_torque,
+                          self._wall_ratio, self.gravity, self.dt, kick, self.max_overlap,
+                          forces, torques, new_velocities, new_omegas)
         timings["walls"] += t1 - t0
         timings["forces"] += time.perf_counter() - t1
         return int(bad)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..physics.contact_models import pair_forces
+from ..physics.contact_models import PAIR_COLUMNS, PAIR_FORCE, PAIR_RATIO, pair_forces
 from ..physics.walls import wall_forces_sparse
 from ..simulation import Simulation
 
@@ -55,17 +55,14 @@ def contact_forces(sim: Simulation) -> ContactForces:
     sim.contacts()  # public call that makes sure the pair list exists
     pl = sim._pairs  # PRIVATE: the pair list (stable-id order) and its tangential springs
     m = len(pl)
-    force = np.empty((m, 3))
-    torque_first = np.empty((m, 3))
-    torque_second = np.empty((m, 3))
-    ratio = np.empty(m)
+    result = np.empty((m, PAIR_COLUMNS))
     history_scratch = np.empty((m, 3))
     pair_forces(sim._model_code, pl.first, pl.second, sim._x, sim._v, sim._w, sim._radii,
                 sim._mass, sim._types, sim._active, sim._props, sim.dt, False, pl.history,
-                history_scratch, force, torque_first, torque_second, ratio)
-    touch = ratio >= 0.0
+                history_scratch, result)
+    touch = result[:, PAIR_RATIO] >= 0.0
     first, second = pl.first[touch], pl.second[touch]
-    f = force[touch]
+    f = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
     d = sim._x[first] - sim._x[second]
     normal_dir = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     normal = np.einsum("ij,ij->i", f, normal_dir)[:, None] * normal_dir

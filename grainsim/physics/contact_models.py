@@ -54,7 +54,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["HERTZ", "LINEAR", "MODELS", "contact_force", "pair_contact", "pair_forces",
+__all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "pair_contact",
+           "pair_forces",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.
@@ -214,10 +215,16 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
             s1, s2, s3, deltan / min(radii[i], radii[j]))
 
 
+#: Columns of the per-pair result rows written by :func:`pair_forces`: force on
+#: the first body (3), torque on the first body (3), on the second (3), and the
+#: overlap ratio; one row per pair so a gather reads one or two cache lines.
+PAIR_FORCE, PAIR_TORQUE_FIRST, PAIR_TORQUE_SECOND, PAIR_RATIO = 0, 3, 6, 9
+PAIR_COLUMNS = 10
+
+
 @njit(cache=True, parallel=True)
 def pair_forces(model, first, second, positions, velocities, omegas, radii, masses, types,
-                active, props, dt, update, history_in, history_out, force, torque_first,
-                torque_second, overlap_ratio):
+                active, props, dt, update, history_in, history_out, result):
     """Forces of every candidate pair, one pair per iteration (no shared writes).
 
     Parameters
@@ -238,11 +245,13 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         Advance the history (False for the setup evaluation).
     history_in, history_out : (M, 3) float64
         Tangential springs before and after this step.
-    force : (M, 3) float64, out
-        Force on ``first`` (the force on ``second`` is its negation).
-    torque_first, torque_second : (M, 3) float64, out
-    overlap_ratio : (M,) float64, out
-        ``delta / min(r_i, r_j)`` for touching pairs, -1 for the others.
+    result : (M, PAIR_COLUMNS) float64, out
+        Per pair, from column :data:`PAIR_FORCE` the force on ``first`` (N;
+        the force on ``second`` is its negation), from
+        :data:`PAIR_TORQUE_FIRST` and :data:`PAIR_TORQUE_SECOND` the torques on
+        both bodies (N m), and in :data:`PAIR_RATIO` the overlap
+        ``delta / min(r_i, r_j)``, -1 for pairs that do not touch (their other
+        columns are left as they were).
     """
     for p in prange(first.shape[0]):
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
@@ -251,16 +260,18 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         history_out[p, 0] = s1
         history_out[p, 1] = s2
         history_out[p, 2] = s3
-        force[p, 0] = f1
-        force[p, 1] = f2
-        force[p, 2] = f3
-        torque_first[p, 0] = ta1
-        torque_first[p, 1] = ta2
-        torque_first[p, 2] = ta3
-        torque_second[p, 0] = tb1
-        torque_second[p, 1] = tb2
-        torque_second[p, 2] = tb3
-        overlap_ratio[p] = ratio
+        result[p, 9] = ratio
+        if not touch:
+            continue  # half the candidates of a settled bed: nothing more to write
+        result[p, 0] = f1
+        result[p, 1] = f2
+        result[p, 2] = f3
+        result[p, 3] = ta1
+        result[p, 4] = ta2
+        result[p, 5] = ta3
+        result[p, 6] = tb1
+        result[p, 7] = tb2
+        result[p, 8] = tb3
 
 
 @njit(cache=True)

@@ -10,8 +10,10 @@ One step of length ``dt`` (``src/fix_nve_sphere.cpp``, with ``dtf = dt / 2`` and
 Second order, symplectic for conservative forces (velocity Verlet); spheres
 need no orientation, so rotation is a kick of ``w`` only.
 
-In :class:`grainsim.Simulation` the force evaluation and the second half kick
-are one pass, :func:`forces_kick` (after the wall pass).
+In :class:`grainsim.Simulation` every pair is evaluated once
+(:func:`~grainsim.physics.contact_models.pair_forces`); the per-particle sum
+and the second half kick are one pass, :func:`gather_kick` (after the wall
+pass).
 
 Forces are gathered per particle, never scattered: each particle sums its pair
 contributions in increasing stable id of the partner, then its walls in the
@@ -25,9 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .contact_models import pair_contact
-
-__all__ = ["kick_drift", "forces_kick"]
+__all__ = ["kick_drift", "gather_kick"]
 
 
 @njit(cache=True, parallel=True)
@@ -91,55 +91,129 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
     return moved, left
 
 
-@njit(cache=True, parallel=True)
-def forces_kick(model, neighbor_start, neighbor_entry, first, second, positions, velocities,
-                omegas, radii, masses, inv_mass, inv_inertia, types, active, ids, props, dt,
-                update, history_in, history_out, wall_flag, wall_force, wall_torque,
-                wall_overlap, gravity, kick, max_overlap, forces, torques, new_velocities,
-                new_omegas):
-    """Pair forces, the per-particle sum and the second half kick, in one pass.
+@njit(cache=True, inline="always")
+def _finish_particle(i, f1, f2, f3, t1, t2, t3, worst, positions, velocities, omegas, masses,
+                     inv_mass, inv_inertia, wall_flag, wall_force, wall_torque, wall_overlap,
+                     gravity, dtf, kick, forces, torques, new_velocities, new_omegas):
+    """Add the walls' total and gravity to a particle's pair sum, store it, kick.
 
-    Each particle evaluates its own candidate pairs, in increasing stable id of
-    the partner (the CSR of :class:`~grainsim.physics.history.PairList`); both
-    bodies of a pair evaluate it in its canonical orientation
-    (:func:`~grainsim.physics.contact_models.pair_contact`, first body = smaller
-    stable id), so they see the same bits, and the force on the second body is
-    the exact negation.  No per-pair force is stored.  The pair's first body
-    writes its new tangential spring; every ``history_out`` row is written by
-    exactly one iteration.  The sum runs over pairs (in increasing partner stable
-    id), then the walls' total (from
-    :func:`~grainsim.physics.walls.wall_forces_sparse`, run before), then gravity.
+    The one ending of both force kernels, so that they add the same terms in
+    the same order.  Returns ``(finite, worst)``: whether the particle's state
+    is finite, and its largest overlap ratio including the walls'.
+    """
+    wf1 = 0.0
+    wf2 = 0.0
+    wf3 = 0.0
+    wt1 = 0.0
+    wt2 = 0.0
+    wt3 = 0.0
+    if wall_flag[i]:
+        wf1 = wall_force[i, 0]
+        wf2 = wall_force[i, 1]
+        wf3 = wall_force[i, 2]
+        wt1 = wall_torque[i, 0]
+        wt2 = wall_torque[i, 1]
+        wt3 = wall_torque[i, 2]
+        worst = max(worst, wall_overlap[i])
+    f1 += wf1
+    f2 += wf2
+    f3 += wf3
+    t1 += wt1
+    t2 += wt2
+    t3 += wt3
+    m = masses[i]
+    f1 += m * gravity[0]
+    f2 += m * gravity[1]
+    f3 += m * gravity[2]
+    forces[i, 0] = f1
+    forces[i, 1] = f2
+    forces[i, 2] = f3
+    torques[i, 0] = t1
+    torques[i, 1] = t2
+    torques[i, 2] = t3
+    v1 = velocities[i, 0]
+    v2 = velocities[i, 1]
+    v3 = velocities[i, 2]
+    w1 = omegas[i, 0]
+    w2 = omegas[i, 1]
+    w3 = omegas[i, 2]
+    if kick:
+        im = dtf * inv_mass[i]
+        ii = dtf * inv_inertia[i]
+        v1 += im * f1
+        v2 += im * f2
+        v3 += im * f3
+        w1 += ii * t1
+        w2 += ii * t2
+        w3 += ii * t3
+        new_velocities[i, 0] = v1
+        new_velocities[i, 1] = v2
+        new_velocities[i, 2] = v3
+        new_omegas[i, 0] = w1
+        new_omegas[i, 1] = w2
+        new_omegas[i, 2] = w3
+    finite = (np.isfinite(positions[i, 0]) and np.isfinite(positions[i, 1])
+              and np.isfinite(positions[i, 2]) and np.isfinite(v1) and np.isfinite(v2)
+              and np.isfinite(v3) and np.isfinite(w1) and np.isfinite(w2)
+              and np.isfinite(w3))
+    return finite, worst
+
+
+@njit(cache=True, inline="always")
+def _inactive_particle(i, velocities, omegas, kick, forces, torques, new_velocities,
+                       new_omegas):
+    for c in range(3):
+        forces[i, c] = 0.0
+        torques[i, c] = 0.0
+    if kick:
+        for c in range(3):
+            new_velocities[i, c] = velocities[i, c]
+            new_omegas[i, c] = omegas[i, c]
+
+
+@njit(cache=True, parallel=True)
+def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas, masses,
+                inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque,
+                wall_overlap, gravity, dt, kick, max_overlap, forces, torques, new_velocities,
+                new_omegas):
+    """Per-particle sum of forces stored per pair, then the second half kick.
+
+    Every pair was evaluated once, in its canonical orientation (first body =
+    smaller stable id), by :func:`~grainsim.physics.contact_models.pair_forces`;
+    each particle adds its pairs' stored terms in increasing partner stable id
+    (non-touching pairs add nothing), then the walls' total (from
+    :func:`~grainsim.physics.walls.wall_forces_sparse`, run before), then
+    gravity.  The force on a pair's second body is the exact negation of the
+    first's, so both see the same bits.
 
     Parameters
     ----------
-    model : int
     neighbor_start : (N + 1,) int64
         CSR offsets into ``neighbor_entry`` per internal particle.
     neighbor_entry : (2M,) int64
         Pair index ``p`` where the particle is the pair's first body, ``~p``
         where it is the second; sorted by the partner's stable id.
-    first, second : (M,) int64
+    pair_result : (M, 10) float64
+        Rows of :func:`~grainsim.physics.contact_models.pair_forces`: force on
+        the first body, torques on both bodies, overlap ratio (negative for
+        pairs that do not touch).
     positions, velocities, omegas : (N, 3) float64
-        Positions at ``t + dt`` and half-step velocities (read only: other
-        particles' iterations read them).
-    radii, masses, inv_mass, inv_inertia : (N,) float64
-    types : (N,) int64
+        Positions at ``t + dt`` and half-step velocities (read only).
+    masses, inv_mass, inv_inertia : (N,) float64
     active : (N,) bool
     ids : (N,) int64
-    props : (6, T + 1, T) float64
-    dt : float
-    update : bool
-        Advance the springs (False in the setup evaluation).
-    history_in, history_out : (M, 3) float64
-        Pair springs before and after this step.
+        Stable id of each internal particle.
     wall_flag : (N,) bool
         Whether the particle touches a wall (then ``wall_force[i]``,
         ``wall_torque[i]``, ``wall_overlap[i]`` hold the walls' total).
     wall_force, wall_torque : (N, 3) float64
     wall_overlap : (N,) float64
     gravity : (3,) float64
+    dt : float
     kick : bool
+        Apply the second half kick (False in the setup evaluation).
     max_overlap : float
+        Overlap ratio beyond which a particle is reported bad.
     forces, torques : (N, 3) float64, out
     new_velocities, new_omegas : (N, 3) float64, out
         Velocities after the second half kick (written only when ``kick``;
@@ -156,19 +230,8 @@ def forces_kick(model, neighbor_start, neighbor_entry, first, second, positions,
     bad = n
     for i in prange(n):
         if not active[i]:
-            for c in range(3):
-                forces[i, c] = 0.0
-                torques[i, c] = 0.0
-            if kick:
-                for c in range(3):
-                    new_velocities[i, c] = velocities[i, c]
-                    new_omegas[i, c] = omegas[i, c]
-            for k in range(neighbor_start[i], neighbor_start[i + 1]):
-                e = neighbor_entry[k]
-                if e >= 0:
-                    history_out[e, 0] = 0.0
-                    history_out[e, 1] = 0.0
-                    history_out[e, 2] = 0.0
+            _inactive_particle(i, velocities, omegas, kick, forces, torques, new_velocities,
+                               new_omegas)
             continue
         f1 = 0.0
         f2 = 0.0
@@ -176,93 +239,33 @@ def forces_kick(model, neighbor_start, neighbor_entry, first, second, positions,
         t1 = 0.0
         t2 = 0.0
         t3 = 0.0
-        # ---- the walls' total (wall_forces_sparse), added after the pairs ----
-        wf1 = 0.0
-        wf2 = 0.0
-        wf3 = 0.0
-        wt1 = 0.0
-        wt2 = 0.0
-        wt3 = 0.0
         worst = -1.0
-        if wall_flag[i]:
-            wf1 = wall_force[i, 0]
-            wf2 = wall_force[i, 1]
-            wf3 = wall_force[i, 2]
-            wt1 = wall_torque[i, 0]
-            wt2 = wall_torque[i, 1]
-            wt3 = wall_torque[i, 2]
-            worst = wall_overlap[i]
-        # ---- pairs, in increasing partner stable id ----
         for k in range(neighbor_start[i], neighbor_start[i + 1]):
             e = neighbor_entry[k]
             p = e if e >= 0 else ~e
-            touch, g1, g2, g3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
-                model, first[p], second[p], positions, velocities, omegas, radii, masses,
-                types, active, props, dt, update, history_in[p, 0], history_in[p, 1],
-                history_in[p, 2])
+            row = pair_result[p]
+            ratio = row[9]
+            if ratio < 0.0:
+                continue
             if e >= 0:
-                history_out[p, 0] = s1
-                history_out[p, 1] = s2
-                history_out[p, 2] = s3
-                if not touch:
-                    continue
-                f1 += g1
-                f2 += g2
-                f3 += g3
-                t1 += ta1
-                t2 += ta2
-                t3 += ta3
+                f1 += row[0]
+                f2 += row[1]
+                f3 += row[2]
+                t1 += row[3]
+                t2 += row[4]
+                t3 += row[5]
             else:
-                if not touch:
-                    continue
-                f1 -= g1
-                f2 -= g2
-                f3 -= g3
-                t1 += tb1
-                t2 += tb2
-                t3 += tb3
+                f1 -= row[0]
+                f2 -= row[1]
+                f3 -= row[2]
+                t1 += row[6]
+                t2 += row[7]
+                t3 += row[8]
             worst = max(worst, ratio)
-        f1 += wf1
-        f2 += wf2
-        f3 += wf3
-        t1 += wt1
-        t2 += wt2
-        t3 += wt3
-        m = masses[i]
-        f1 += m * gravity[0]
-        f2 += m * gravity[1]
-        f3 += m * gravity[2]
-        forces[i, 0] = f1
-        forces[i, 1] = f2
-        forces[i, 2] = f3
-        torques[i, 0] = t1
-        torques[i, 1] = t2
-        torques[i, 2] = t3
-        v1 = velocities[i, 0]
-        v2 = velocities[i, 1]
-        v3 = velocities[i, 2]
-        w1 = omegas[i, 0]
-        w2 = omegas[i, 1]
-        w3 = omegas[i, 2]
-        if kick:
-            im = dtf * inv_mass[i]
-            ii = dtf * inv_inertia[i]
-            v1 += im * f1
-            v2 += im * f2
-            v3 += im * f3
-            w1 += ii * t1
-            w2 += ii * t2
-            w3 += ii * t3
-            new_velocities[i, 0] = v1
-            new_velocities[i, 1] = v2
-            new_velocities[i, 2] = v3
-            new_omegas[i, 0] = w1
-            new_omegas[i, 1] = w2
-            new_omegas[i, 2] = w3
-        finite = (np.isfinite(positions[i, 0]) and np.isfinite(positions[i, 1])
-                  and np.isfinite(positions[i, 2]) and np.isfinite(v1) and np.isfinite(v2)
-                  and np.isfinite(v3) and np.isfinite(w1) and np.isfinite(w2)
-                  and np.isfinite(w3))
+        finite, worst = _finish_particle(
+            i, f1, f2, f3, t1, t2, t3, worst, positions, velocities, omegas, masses,
+            inv_mass, inv_inertia, wall_flag, wall_force, wall_torque, wall_overlap, gravity,
+            dtf, kick, forces, torques, new_velocities, new_omegas)
         if not finite or worst > max_overlap:
             bad = min(bad, ids[i])
     return bad
