@@ -472,7 +472,8 @@ class Simulation:
         rs = self._radii[a] + self._radii[b]
         touch = (rsq < rs * rs) & self._active[a] & self._active[b]
         pairs = np.stack([self._ids[a[touch]], pl.key_second[touch]], axis=1)
-        return pairs, pl.history[touch].copy()
+        order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+        return pairs[order], pl.history[touch][order]
 
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
@@ -493,12 +494,15 @@ class Simulation:
         kinetic = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
         rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
         potential = -float(np.sum(m * (x @ self.gravity)))
-        elastic = pair_elastic_energy(self._model_code, self._pairs.first, self._pairs.second,
+        pl = self._pairs
+        pair_order = np.lexsort((pl.key_second, self._ids[pl.first]))
+        elastic = pair_elastic_energy(self._model_code, pl.first, pl.second, pair_order,
                                       self._x, self._radii, self._types, self._active,
-                                      self._props, self._pairs.history)
-        elastic += wall_elastic_energy(self._model_code, self._x, self._radii, self._types,
-                                       self._active, self.box.lo, self.box.hi, self._wall_axis,
-                                       self._wall_upper, self._props, self._wall_history)
+                                      self._props, pl.history)
+        elastic += wall_elastic_energy(self._model_code, order, self._x, self._radii,
+                                       self._types, self._active, self.box.lo, self.box.hi,
+                                       self._wall_axis, self._wall_upper, self._props,
+                                       self._wall_history)
         return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}
@@ -584,8 +588,11 @@ class Simulation:
         timings["pair_search"] += (t1 - t0) - build
         pl = build_pair_list(local_pairs, local, ids, positions.copy())
         if old is not None and len(pl) and len(old):
-            carry_history(old.start, old.key_second, old.history, pl.start, pl.key_second,
-                          pl.history)
+            # The old list is in the internal order of before this step (self._ids).
+            old_index_of_id = np.empty(self.n, np.int64)
+            old_index_of_id[self._ids] = np.arange(self.n, dtype=np.int64)
+            carry_history(old.start, old.key_second, old.history, old_index_of_id, pl.start,
+                          pl.key_second, ids, pl.history)
         timings["history"] += time.perf_counter() - t1
         return pl
 

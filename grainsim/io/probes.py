@@ -67,7 +67,9 @@ def contact_forces(sim: Simulation) -> ContactForces:
     normal_dir = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     normal = np.einsum("ij,ij->i", f, normal_dir)[:, None] * normal_dir
     pairs = np.stack([sim._ids[first], pl.key_second[touch]], axis=1).astype(np.int64)
-    return ContactForces(pairs, normal, f - normal)
+    # Stable-id order, whatever the engine's internal order.
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return ContactForces(pairs[order], normal[order], (f - normal)[order])
 
 
 def _per_wall(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:

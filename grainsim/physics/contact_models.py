@@ -215,11 +215,12 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
             s1, s2, s3, deltan / min(radii[i], radii[j]))
 
 
-#: Columns of the per-pair result rows written by :func:`pair_forces`: force on
-#: the first body (3), torque on the first body (3), on the second (3), and the
-#: overlap ratio; one row per pair so a gather reads one or two cache lines.
-PAIR_FORCE, PAIR_TORQUE_FIRST, PAIR_TORQUE_SECOND, PAIR_RATIO = 0, 3, 6, 9
-PAIR_COLUMNS = 10
+#: Columns of the per-pair result rows written by :func:`pair_forces`.  The
+#: first body's terms (force, torque), then the second body's (the negated
+#: force, its torque), then the overlap ratio: a particle adds six consecutive
+#: columns of its pair's row whichever body it is, without a branch.
+PAIR_FORCE, PAIR_TORQUE_FIRST, PAIR_FORCE_SECOND, PAIR_TORQUE_SECOND, PAIR_RATIO = 0, 3, 6, 9, 12
+PAIR_COLUMNS = 13
 
 
 @njit(cache=True, parallel=True)
@@ -246,12 +247,15 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
     history_in, history_out : (M, 3) float64
         Tangential springs before and after this step.
     result : (M, PAIR_COLUMNS) float64, out
-        Per pair, from column :data:`PAIR_FORCE` the force on ``first`` (N;
-        the force on ``second`` is its negation), from
-        :data:`PAIR_TORQUE_FIRST` and :data:`PAIR_TORQUE_SECOND` the torques on
-        both bodies (N m), and in :data:`PAIR_RATIO` the overlap
-        ``delta / min(r_i, r_j)``, -1 for pairs that do not touch (their other
-        columns are left as they were).
+        Per pair: the force on ``first`` (N) and its torque (N m), the force on
+        ``second`` (the exact negation) and its torque, and the overlap
+        ``delta / min(r_i, r_j)`` (columns :data:`PAIR_FORCE`,
+        :data:`PAIR_TORQUE_FIRST`, :data:`PAIR_FORCE_SECOND`,
+        :data:`PAIR_TORQUE_SECOND`, :data:`PAIR_RATIO`).  A pair that does not
+        touch gets ``-0.0`` in every force and torque column and ratio -1:
+        ``x + (-0.0)`` is ``x`` bit for bit for every ``x`` (``+0.0 + (-0.0)``
+        is ``+0.0``), so adding such a row changes no sum, and the result does
+        not depend on how many non-touching candidates the list holds.
     """
     for p in prange(first.shape[0]):
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
@@ -260,18 +264,24 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         history_out[p, 0] = s1
         history_out[p, 1] = s2
         history_out[p, 2] = s3
-        result[p, 9] = ratio
         if not touch:
-            continue  # half the candidates of a settled bed: nothing more to write
+            for c in range(12):
+                result[p, c] = -0.0
+            result[p, 12] = -1.0
+            continue
         result[p, 0] = f1
         result[p, 1] = f2
         result[p, 2] = f3
         result[p, 3] = ta1
         result[p, 4] = ta2
         result[p, 5] = ta3
-        result[p, 6] = tb1
-        result[p, 7] = tb2
-        result[p, 8] = tb3
+        result[p, 6] = -f1
+        result[p, 7] = -f2
+        result[p, 8] = -f3
+        result[p, 9] = tb1
+        result[p, 10] = tb2
+        result[p, 11] = tb3
+        result[p, 12] = ratio
 
 
 @njit(cache=True)
@@ -291,10 +301,16 @@ def spring_energy(model, delta, reff, props, row, col, s1, s2, s3):
 
 
 @njit(cache=True)
-def pair_elastic_energy(model, first, second, positions, radii, types, active, props, history):
-    """Total elastic energy (J) of the touching pairs of a pair list (serial, fixed order)."""
+def pair_elastic_energy(model, first, second, order, positions, radii, types, active, props,
+                        history):
+    """Total elastic energy (J) of the touching pairs of a pair list, summed serially in ``order``.
+
+    ``order`` (M,) is the permutation of the pairs to sum them in (the stable-id
+    order, so that the total does not depend on the internal order).
+    """
     total = 0.0
-    for p in range(first.shape[0]):
+    for q in range(order.shape[0]):
+        p = order[q]
         i = first[p]
         j = second[p]
         if not (active[i] and active[j]):

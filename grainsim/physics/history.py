@@ -2,16 +2,20 @@
 
 A pair list is built from the candidate pairs a contact finder returns (any
 grid, any internal particle order).  Every pair is stored as
-``(first, second)`` internal indices with ``ids[first] < ids[second]``, and the
-list is sorted by ``(ids[first], ids[second])``: the list, its order and every
-per-pair value are therefore functions of the stable ids only.
+``(first, second)`` internal indices with ``ids[first] < ids[second]`` (its
+canonical orientation), so every per-pair value is a function of the stable
+ids only.  The list is stored by internal index of the first body, then by
+the second body's stable id: particles that are close in memory (the engine
+reorders them by grid cell) have their pairs close in memory too, which is
+what the force kernels need; no arithmetic depends on that order.
 
 Tangential history lives in a (M, 3) array aligned with the list.  When the
 list is rebuilt, :func:`carry_history` copies each pair's history from the old
-list by a merge join on the stable keys; pairs new to the list start at zero.
-The force kernels zero the history of pairs that do not touch, so history is
-kept exactly for contacts that persist from step to step and dropped when they
-end, whatever the skin (how many non-touching candidates are listed).
+list by a merge join on the stable keys (through the two lists' internal
+orders); pairs new to the list start at zero.  The force kernels zero the
+history of pairs that do not touch, so history is kept exactly for contacts
+that persist from step to step and dropped when they end, whatever the skin
+(how many non-touching candidates are listed).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ __all__ = ["PairList", "build_pair_list", "carry_history"]
 
 
 @njit(cache=True)
-def _to_stable(local_pairs, local_to_internal, ids, n_stable, first, second, key_first,
-               key_second, bucket_count):
+def _to_stable(local_pairs, local_to_internal, ids, first, second, key_second, bucket_count):
+    """Canonical orientation of every pair, and the count of pairs per first body."""
     for p in range(local_pairs.shape[0]):
         a = local_to_internal[local_pairs[p, 0]]
         b = local_to_internal[local_pairs[p, 1]]
@@ -34,9 +38,8 @@ def _to_stable(local_pairs, local_to_internal, ids, n_stable, first, second, key
             a, b = b, a
         first[p] = a
         second[p] = b
-        key_first[p] = ids[a]
         key_second[p] = ids[b]
-        bucket_count[ids[a] + 1] += 1
+        bucket_count[a + 1] += 1
 
 
 @njit(cache=True)
@@ -51,7 +54,7 @@ def _scatter(key_first, bucket_start, order):
 @njit(cache=True, parallel=True)
 def _sort_buckets(order, key_second, bucket_start, first, second, out_first, out_second,
                   out_key_second):
-    """Gather pairs bucket by bucket (first stable id), insertion-sorted by second id."""
+    """Gather pairs bucket by bucket (first body), insertion-sorted by second stable id."""
     n = bucket_start.shape[0] - 1
     for s in prange(n):
         lo = bucket_start[s]
@@ -70,8 +73,13 @@ def _sort_buckets(order, key_second, bucket_start, first, second, out_first, out
 
 
 @njit(cache=True)
-def _neighbor_csr(first, second, n_internal, start, entry):
-    """Per internal particle: ``~p`` for partners below (as second), then ``p`` above."""
+def _neighbor_csr(first, second, ids, n_internal, start, entry):
+    """Per internal particle: ``~p`` for partners below (as second), then ``p`` above.
+
+    Both parts in increasing partner stable id: the pairs of a first body are
+    one run of the list already sorted by the partner's id; the partners below
+    are sorted here.
+    """
     below = np.zeros(n_internal, np.int64)
     for p in range(first.shape[0]):
         start[first[p] + 1] += 1
@@ -81,9 +89,6 @@ def _neighbor_csr(first, second, n_internal, start, entry):
         start[i + 1] += start[i]
     fill_below = start[:-1].copy()
     fill_above = start[:-1] + below
-    # Pairs are sorted by (first id, second id): walking them in order appends
-    # each particle's lower partners in increasing id, and its upper partners
-    # (a contiguous run of the list) in increasing id.
     for p in range(first.shape[0]):
         j = second[p]
         entry[fill_below[j]] = ~p
@@ -91,28 +96,49 @@ def _neighbor_csr(first, second, n_internal, start, entry):
         i = first[p]
         entry[fill_above[i]] = p
         fill_above[i] += 1
+    _sort_below(first, ids, start, below, entry)
 
 
 @njit(cache=True, parallel=True)
-def carry_history(old_start, old_key_second, old_history, new_start, new_key_second,
-                  new_history):
+def _sort_below(first, ids, start, below, entry):
+    """Insertion sort of each particle's lower partners by stable id (a handful each)."""
+    for i in prange(below.shape[0]):
+        lo = start[i]
+        for k in range(lo + 1, lo + below[i]):
+            e = entry[k]
+            key = ids[first[~e]]
+            m = k
+            while m > lo and ids[first[~entry[m - 1]]] > key:
+                entry[m] = entry[m - 1]
+                m -= 1
+            entry[m] = e
+
+
+@njit(cache=True, parallel=True)
+def carry_history(old_start, old_key_second, old_history, old_index_of_id, new_start,
+                  new_key_second, new_ids, new_history):
     """Copy history from an old pair list to a new one by stable key (merge join).
 
     Parameters
     ----------
     old_start, new_start : (N + 1,) int64
-        Offsets of each first stable id's run in the old and new lists.
+        Offsets of each first body's run (by internal index) in the old and new lists.
     old_key_second, new_key_second : (M_old,), (M_new,) int64
         Stable id of each pair's second body, ascending within each run.
     old_history : (M_old, 3) float64
+    old_index_of_id : (N,) int64
+        Internal index, in the old list's order, of every stable id.
+    new_ids : (N,) int64
+        Stable id of every internal particle in the new list's order.
     new_history : (M_new, 3) float64, out
         History of the pairs in both lists; zero for pairs new to the list.
     """
     n = new_start.shape[0] - 1
-    for s in prange(n):
-        a = old_start[s]
-        a_end = old_start[s + 1]
-        for k in range(new_start[s], new_start[s + 1]):
+    for i in prange(n):
+        old = old_index_of_id[new_ids[i]]
+        a = old_start[old]
+        a_end = old_start[old + 1]
+        for k in range(new_start[i], new_start[i + 1]):
             key = new_key_second[k]
             while a < a_end and old_key_second[a] < key:
                 a += 1
@@ -128,16 +154,18 @@ def carry_history(old_start, old_key_second, old_history, new_start, new_key_sec
 
 @dataclass
 class PairList:
-    """Candidate pairs sorted by stable ids, with the CSR the gather kernel reads.
+    """Candidate pairs in canonical orientation, with the CSR the gather kernel reads.
 
     Attributes
     ----------
     first, second : (M,) int64
-        Internal indices, ``ids[first] < ids[second]``, sorted by stable ids.
+        Internal indices, ``ids[first] < ids[second]``, sorted by ``first``,
+        then by ``ids[second]``.
     key_second : (M,) int64
         ``ids[second]``.
     start : (N + 1,) int64
-        Pairs with first stable id ``s`` are rows ``start[s]:start[s + 1]``.
+        Pairs whose first body is internal particle ``i`` are rows
+        ``start[i]:start[i + 1]``.
     neighbor_start : (N + 1,) int64
     neighbor_entry : (2M,) int64
         Per internal particle, its pairs in increasing partner id (``~p`` when
@@ -163,7 +191,7 @@ class PairList:
 
 def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids: np.ndarray,
                     reference: np.ndarray) -> PairList:
-    """Sort candidate pairs by stable ids and index them for the gather kernel.
+    """Orient candidate pairs by stable id, sort them and index them for the gather kernel.
 
     Parameters
     ----------
@@ -185,14 +213,12 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
     m = local_pairs.shape[0]
     first = np.empty(m, np.int64)
     second = np.empty(m, np.int64)
-    key_first = np.empty(m, np.int64)
     key_second = np.empty(m, np.int64)
     start = np.zeros(n + 1, np.int64)
-    _to_stable(local_pairs, local_to_internal, ids, n, first, second, key_first, key_second,
-               start)
+    _to_stable(local_pairs, local_to_internal, ids, first, second, key_second, start)
     np.cumsum(start, out=start)
     order = np.empty(m, np.int64)
-    _scatter(key_first, start, order)
+    _scatter(first, start, order)
     out_first = np.empty(m, np.int64)
     out_second = np.empty(m, np.int64)
     out_key_second = np.empty(m, np.int64)
@@ -200,6 +226,6 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
                   out_key_second)
     neighbor_start = np.zeros(n + 1, np.int64)
     neighbor_entry = np.empty(2 * m, np.int64)
-    _neighbor_csr(out_first, out_second, n, neighbor_start, neighbor_entry)
+    _neighbor_csr(out_first, out_second, ids, n, neighbor_start, neighbor_entry)
     return PairList(out_first, out_second, out_key_second, start, neighbor_start,
                     neighbor_entry, np.zeros((m, 3), np.float64), reference)

@@ -181,10 +181,10 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
     Every pair was evaluated once, in its canonical orientation (first body =
     smaller stable id), by :func:`~grainsim.physics.contact_models.pair_forces`;
     each particle adds its pairs' stored terms in increasing partner stable id
-    (non-touching pairs add nothing), then the walls' total (from
+    (non-touching pairs add exactly nothing), then the walls' total (from
     :func:`~grainsim.physics.walls.wall_forces_sparse`, run before), then
     gravity.  The force on a pair's second body is the exact negation of the
-    first's, so both see the same bits.
+    first's, so both see the same bits (adding ``-f`` is subtracting ``f``).
 
     Parameters
     ----------
@@ -193,10 +193,10 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
     neighbor_entry : (2M,) int64
         Pair index ``p`` where the particle is the pair's first body, ``~p``
         where it is the second; sorted by the partner's stable id.
-    pair_result : (M, 10) float64
-        Rows of :func:`~grainsim.physics.contact_models.pair_forces`: force on
-        the first body, torques on both bodies, overlap ratio (negative for
-        pairs that do not touch).
+    pair_result : (M, 13) float64
+        Rows of :func:`~grainsim.physics.contact_models.pair_forces`: force and
+        torque on the first body, force and torque on the second, overlap
+        ratio (-0.0 terms and ratio -1 for pairs that do not touch).
     positions, velocities, omegas : (N, 3) float64
         Positions at ``t + dt`` and half-step velocities (read only).
     masses, inv_mass, inv_inertia : (N,) float64
@@ -243,25 +243,18 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
         for k in range(neighbor_start[i], neighbor_start[i + 1]):
             e = neighbor_entry[k]
             p = e if e >= 0 else ~e
+            # Columns 0-5 are the first body's terms, 6-11 the second's; a pair
+            # that does not touch holds -0.0 there, which adds nothing (not even
+            # to the sign of a zero): no branch on whether it touches.
+            o = 0 if e >= 0 else 6
             row = pair_result[p]
-            ratio = row[9]
-            if ratio < 0.0:
-                continue
-            if e >= 0:
-                f1 += row[0]
-                f2 += row[1]
-                f3 += row[2]
-                t1 += row[3]
-                t2 += row[4]
-                t3 += row[5]
-            else:
-                f1 -= row[0]
-                f2 -= row[1]
-                f3 -= row[2]
-                t1 += row[6]
-                t2 += row[7]
-                t3 += row[8]
-            worst = max(worst, ratio)
+            f1 += row[o]
+            f2 += row[o + 1]
+            f3 += row[o + 2]
+            t1 += row[o + 3]
+            t2 += row[o + 4]
+            t3 += row[o + 5]
+            worst = max(worst, row[12])
         finite, worst = _finish_particle(
             i, f1, f2, f3, t1, t2, t3, worst, positions, velocities, omegas, masses,
             inv_mass, inv_inertia, wall_flag, wall_force, wall_torque, wall_overlap, gravity,

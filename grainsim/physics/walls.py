@@ -166,12 +166,13 @@ def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, type
 
 
 @njit(cache=True)
-def wall_elastic_energy(model, positions, radii, types, active, lo, hi, wall_axis, wall_upper,
-                        props, history):
-    """Elastic energy (J) stored in all particle–wall contacts (serial, fixed order)."""
+def wall_elastic_energy(model, order, positions, radii, types, active, lo, hi, wall_axis,
+                        wall_upper, props, history):
+    """Elastic energy (J) stored in all particle–wall contacts, particles summed in ``order``."""
     total = 0.0
     wall_row = props.shape[1] - 1
-    for i in range(positions.shape[0]):
+    for k in range(order.shape[0]):
+        i = order[k]
         if not active[i]:
             continue
         for w in range(wall_axis.shape[0]):
