@@ -223,6 +223,17 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
     n = positions.shape[0]
     nwalls = wall_axis.shape[0]
     for i in prange(n):
+        # Fast path: most particles touch no wall (same test as wall_contact).
+        near = False
+        if active[i]:
+            radius = radii[i]
+            for w in range(nwalls):
+                axis = wall_axis[w]
+                dist, _ = _wall_geometry(positions[i, axis], lo, hi, axis, wall_upper[w])
+                near |= dist <= radius
+        flag_out[i] = near
+        if not near:
+            continue
         f1 = 0.0
         f2 = 0.0
         f3 = 0.0
@@ -230,19 +241,7 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
         t2 = 0.0
         t3 = 0.0
         worst = -1.0
-        # Fast path: most particles touch no wall (same test as wall_contact).
-        near = False
-        if active[i]:
-            for w in range(nwalls):
-                axis = wall_axis[w]
-                dist, sign = _wall_geometry(positions[i, axis], lo, hi, axis, wall_upper[w])
-                if dist <= radii[i]:
-                    near = True
-        if not near:
-            flag_out[i] = False
-            continue
         flagged = flag_in[i]
-        touched = False
         for w in range(nwalls):
             h1 = 0.0
             h2 = 0.0
@@ -254,16 +253,11 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
             touch, g1, g2, g3, u1, u2, u3, s1, s2, s3, ratio = wall_contact(
                 model, i, w, positions, velocities, omegas, radii, masses, types, active,
                 lo, hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3)
+            # Every spring of a flagged particle is written (zero if not touching).
+            history_out[i, w, 0] = s1
+            history_out[i, w, 1] = s2
+            history_out[i, w, 2] = s3
             if touch:
-                if not touched:
-                    # First wall touched: the springs of the walls before it are zero.
-                    for q in range(w):
-                        for c in range(3):
-                            history_out[i, q, c] = 0.0
-                    touched = True
-                history_out[i, w, 0] = s1
-                history_out[i, w, 1] = s2
-                history_out[i, w, 2] = s3
                 f1 += g1
                 f2 += g2
                 f3 += g3
@@ -271,15 +265,10 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
                 t2 += u2
                 t3 += u3
                 worst = max(worst, ratio)
-            elif touched:
-                for c in range(3):
-                    history_out[i, w, c] = 0.0
-        flag_out[i] = touched
-        if touched:
-            force[i, 0] = f1
-            force[i, 1] = f2
-            force[i, 2] = f3
-            torque[i, 0] = t1
-            torque[i, 1] = t2
-            torque[i, 2] = t3
-            overlap_ratio[i] = worst
+        force[i, 0] = f1
+        force[i, 1] = f2
+        force[i, 2] = f3
+        torque[i, 0] = t1
+        torque[i, 1] = t2
+        torque[i, 2] = t3
+        overlap_ratio[i] = worst
