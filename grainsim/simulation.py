@@ -40,7 +40,8 @@ import numpy as np
 from numba import njit, prange
 
 from .contact import GRIDS, find_contacts
-from .physics.contact_models import MODELS, PAIR_COLUMNS, pair_elastic_energy, pair_forces
+from .physics.contact_models import (MODELS, empty_pair_result, pair_elastic_energy,
+                                     pair_forces)
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables
@@ -320,7 +321,8 @@ class Simulation:
         self._wall_ratio = np.empty(n)
         self._pairs: PairList | None = None
         self._history_buffers = [np.empty((0, 3)), np.empty((0, 3))]
-        self._pair_store = np.empty((0, PAIR_COLUMNS))
+        self._pair_store = empty_pair_result(0)
+        self._pair_store_list: PairList | None = None
         self._history_current = 0
         self._callbacks: list[_Callback] = []
         self._ready = False
@@ -603,11 +605,16 @@ class Simulation:
             self._history_buffers[spare] = np.empty((max(m + m // 4, 64), 3))
         return self._history_buffers[spare][:m]
 
-    def _pair_result(self, m: int) -> np.ndarray:
-        """Scratch rows for the pair pass's results (see ``pair_forces``), ``m`` of them."""
-        if self._pair_store.shape[0] < m:
-            self._pair_store = np.empty((max(m + m // 4, 64), PAIR_COLUMNS))
-        return self._pair_store[:m]
+    def _pair_result(self, pairs: PairList) -> np.ndarray:
+        """Rows for the pair pass's results (see ``pair_forces``), one per pair of ``pairs``.
+
+        Kept from step to step while the pair list stays (rows of pairs that
+        keep not touching are then not rewritten); reset for a new list.
+        """
+        if self._pair_store_list is not pairs:
+            self._pair_store = empty_pair_result(len(pairs))
+            self._pair_store_list = pairs
+        return self._pair_store
 
     def _commit_history(self, pairs: PairList, history_out: np.ndarray) -> None:
         pairs.history = history_out
@@ -629,7 +636,7 @@ class Simulation:
                            wall_in, wall_flag_out, wall_out, self._wall_force,
                            self._wall_torque, self._wall_ratio)
         t1 = time.perf_counter()
-        result = self._pair_result(len(pairs))
+        result = self._pair_result(pairs)
         pair_forces(self._model_code, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, masses, types, active, self._props, self.dt, update,
                     pairs.history, history_out, result)

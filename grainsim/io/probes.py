@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..physics.contact_models import PAIR_COLUMNS, PAIR_FORCE, PAIR_RATIO, pair_forces
+from ..physics.contact_models import PAIR_FORCE, PAIR_RATIO, empty_pair_result, pair_forces
 from ..physics.walls import wall_forces_sparse
 from ..simulation import Simulation
 
@@ -55,7 +55,7 @@ def contact_forces(sim: Simulation) -> ContactForces:
     sim.contacts()  # public call that makes sure the pair list exists
     pl = sim._pairs  # PRIVATE: the pair list (stable-id order) and its tangential springs
     m = len(pl)
-    result = np.empty((m, PAIR_COLUMNS))
+    result = empty_pair_result(m)
     history_scratch = np.empty((m, 3))
     pair_forces(sim._model_code, pl.first, pl.second, sim._x, sim._v, sim._w, sim._radii,
                 sim._mass, sim._types, sim._active, sim._props, sim.dt, False, pl.history,

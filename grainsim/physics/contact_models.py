@@ -54,8 +54,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "pair_contact",
-           "pair_forces",
+__all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
+           "pair_contact", "pair_forces",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.
@@ -223,6 +223,13 @@ PAIR_FORCE, PAIR_TORQUE_FIRST, PAIR_FORCE_SECOND, PAIR_TORQUE_SECOND, PAIR_RATIO
 PAIR_COLUMNS = 13
 
 
+def empty_pair_result(m: int) -> np.ndarray:
+    """Result rows for :func:`pair_forces` of ``m`` pairs, all "not touching"."""
+    result = np.full((m, PAIR_COLUMNS), -0.0)
+    result[:, PAIR_RATIO] = -1.0
+    return result
+
+
 @njit(cache=True, parallel=True)
 def pair_forces(model, first, second, positions, velocities, omegas, radii, masses, types,
                 active, props, dt, update, history_in, history_out, result):
@@ -255,7 +262,10 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         touch gets ``-0.0`` in every force and torque column and ratio -1:
         ``x + (-0.0)`` is ``x`` bit for bit for every ``x`` (``+0.0 + (-0.0)``
         is ``+0.0``), so adding such a row changes no sum, and the result does
-        not depend on how many non-touching candidates the list holds.
+        not depend on how many non-touching candidates the list holds.  Such a
+        row is only written when its ratio is not already -1: ``result`` must
+        start as :func:`empty_pair_result` rows (a pair that keeps not
+        touching then costs no writes).
     """
     for p in prange(first.shape[0]):
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
@@ -265,9 +275,10 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         history_out[p, 1] = s2
         history_out[p, 2] = s3
         if not touch:
-            for c in range(12):
-                result[p, c] = -0.0
-            result[p, 12] = -1.0
+            if result[p, 12] != -1.0:
+                for c in range(12):
+                    result[p, c] = -0.0
+                result[p, 12] = -1.0
             continue
         result[p, 0] = f1
         result[p, 1] = f2
