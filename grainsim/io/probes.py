@@ -57,9 +57,9 @@ def contact_forces(sim: Simulation) -> ContactForces:
     m = len(pl)
     result = empty_pair_result(m)
     history_scratch = np.empty((m, 3))
-    pair_forces(sim._model_code, pl.first, pl.second, sim._x, sim._v, sim._w, sim._radii,
-                sim._mass, sim._types, sim._active, sim._props, sim.dt, False, pl.history,
-                history_scratch, result)
+    pair_forces(sim._model_code, np.arange(m, dtype=np.int64), pl.first, pl.second, sim._x,
+                sim._v, sim._w, sim._radii, sim._mass, sim._types, sim._active, sim._props,
+                sim.dt, False, pl.history, history_scratch, result)
     touch = result[:, PAIR_RATIO] >= 0.0
     first, second = pl.first[touch], pl.second[touch]
     f = result[touch, PAIR_FORCE:PAIR_FORCE + 3]

@@ -55,7 +55,7 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
-           "pair_contact", "pair_forces",
+           "pair_contact", "pair_forces", "touching_first",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.
@@ -230,15 +230,62 @@ def empty_pair_result(m: int) -> np.ndarray:
     return result
 
 
+#: Pairs per block of :func:`touching_first` (fixed, so threads share the
+#: touching pairs evenly whatever their number).
+TOUCH_BLOCK = 1024
+
+
+@njit(cache=True, inline="always")
+def _touches(first, second, positions, radii, p):
+    i = first[p]
+    j = second[p]
+    dx = positions[i, 0] - positions[j, 0]
+    dy = positions[i, 1] - positions[j, 1]
+    dz = positions[i, 2] - positions[j, 2]
+    radsum = radii[i] + radii[j]
+    return dx * dx + dy * dy + dz * dz < radsum * radsum
+
+
 @njit(cache=True, parallel=True)
-def pair_forces(model, first, second, positions, velocities, omegas, radii, masses, types,
-                active, props, dt, update, history_in, history_out, result):
+def touching_first(first, second, positions, radii, order):
+    """Within each block of :data:`TOUCH_BLOCK` pairs, those touching now first.
+
+    ``order`` (M,) int64 receives the permutation (a stable partition of every
+    block).  :func:`pair_forces` visits the pairs in this order: in a dense bed
+    about half the candidates touch and touching lasts many steps, so the touch
+    test's branch becomes predictable, while every thread still gets its share
+    of touching pairs.  Any order gives the same results.
+    """
+    m = first.shape[0]
+    for b in prange((m + TOUCH_BLOCK - 1) // TOUCH_BLOCK):
+        lo = b * TOUCH_BLOCK
+        hi = min(lo + TOUCH_BLOCK, m)
+        front = lo
+        for p in range(lo, hi):
+            front += _touches(first, second, positions, radii, p)
+        back = front
+        front = lo
+        for p in range(lo, hi):
+            if _touches(first, second, positions, radii, p):
+                order[front] = p
+                front += 1
+            else:
+                order[back] = p
+                back += 1
+
+
+@njit(cache=True, parallel=True)
+def pair_forces(model, order, first, second, positions, velocities, omegas, radii, masses,
+                types, active, props, dt, update, history_in, history_out, result):
     """Forces of every candidate pair, one pair per iteration (no shared writes).
 
     Parameters
     ----------
     model : int
         :data:`HERTZ` or :data:`LINEAR`.
+    order : (M,) int64
+        The order to visit the pairs in, a permutation (see
+        :func:`touching_first`); it changes nothing but the speed.
     first, second : (M,) int64
         Internal indices of each pair; ``first`` has the smaller stable id.
     positions, velocities, omegas : (N, 3) float64
@@ -267,7 +314,8 @@ def pair_forces(model, first, second, positions, velocities, omegas, radii, mass
         start as :func:`empty_pair_result` rows (a pair that keeps not
         touching then costs no writes).
     """
-    for p in prange(first.shape[0]):
+    for q in prange(order.shape[0]):
+        p = order[q]
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
             model, first[p], second[p], positions, velocities, omegas, radii, masses, types,
             active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2])
