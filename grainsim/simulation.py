@@ -19,8 +19,9 @@ torques stored per pair), then one parallel pass per particle that adds its
 pairs' stored terms in stable-id order of the partner, the walls and gravity,
 and applies the second half kick (:func:`grainsim.physics.integrator.gather_kick`).
 Timers: ``integration`` is the first half kick and drift, ``walls`` the wall
-pass, ``forces`` the pair pass plus the sum and second kick.  Every few rebuilds the particles are reordered internally
-by grid cell for memory locality; results do not depend on that order, on the
+pass, ``forces`` the pair pass plus the sum and second kick.  Every few rebuilds
+the particles are reordered internally by grid cell for memory locality (the
+pair list follows that order); results do not depend on that order, on the
 grid, on the skin or on the thread count, bit for bit.
 
 Every step writes into spare buffers (swapped, never copied) and swaps them in
