@@ -68,7 +68,9 @@ from .scene import Scene, scene_from_config
 __all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "simulation_state",
            "restore_simulation_state", "CHECKPOINT_FORMAT", "STATE_ATTRIBUTES"]
 
-CHECKPOINT_FORMAT = 1
+#: Version of the file layout.  2: the pair list's ``start`` is indexed by internal
+#: particle index (format 1 indexed it by stable id; such files are refused).
+CHECKPOINT_FORMAT = 2
 
 #: Internal-order per-particle arrays saved and restored as they are.
 _PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_types", "_x",
