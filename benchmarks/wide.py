@@ -92,8 +92,9 @@ def time_case(positions: np.ndarray, radii: np.ndarray, grids: tuple[str, ...],
     info: dict[str, dict] = {}
     reference = None
     for g in grids:
-        # One untimed run per grid and case: the first large allocations of a
-        # process (page faults, allocator growth) would otherwise land on one grid.
+        # One untimed run per grid and case: the first run of a large case in a
+        # process is slower (overlap at N = 1,000,000: 1038 ms, then 166-237 ms)
+        # and would otherwise land on whichever grid runs first.
         grainsim.find_contacts(positions, radii, grid=g)
     for _ in range(repeats):
         for g in grids:

@@ -41,8 +41,7 @@ import numpy as np
 from numba import njit, prange
 
 from .contact import GRIDS, find_contacts
-from .physics.contact_models import (MODELS, empty_pair_result, pair_elastic_energy,
-                                     pair_forces, touching_first)
+from .physics.contact_models import MODELS, pair_elastic_energy, pair_forces
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables
@@ -322,9 +321,6 @@ class Simulation:
         self._wall_ratio = np.empty(n)
         self._pairs: PairList | None = None
         self._history_buffers = [np.empty((0, 3)), np.empty((0, 3))]
-        self._pair_store = empty_pair_result(0)
-        self._pair_order = np.empty(0, np.int64)
-        self._pair_store_list: PairList | None = None
         self._history_current = 0
         self._callbacks: list[_Callback] = []
         self._ready = False
@@ -607,21 +603,6 @@ class Simulation:
             self._history_buffers[spare] = np.empty((max(m + m // 4, 64), 3))
         return self._history_buffers[spare][:m]
 
-    def _pair_scratch(self, pairs: PairList, positions: np.ndarray,
-                      radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Result rows and visiting order of the pair pass (see ``pair_forces``).
-
-        Kept from step to step while the pair list stays (rows of pairs that
-        keep not touching are then not rewritten); made anew for a new list,
-        with the pairs touching now visited first.
-        """
-        if self._pair_store_list is not pairs:
-            self._pair_store = empty_pair_result(len(pairs))
-            self._pair_order = np.empty(len(pairs), np.int64)
-            touching_first(pairs.first, pairs.second, positions, radii, self._pair_order)
-            self._pair_store_list = pairs
-        return self._pair_store, self._pair_order
-
     def _commit_history(self, pairs: PairList, history_out: np.ndarray) -> None:
         pairs.history = history_out
         self._history_current = 1 - self._history_current
@@ -642,7 +623,7 @@ class Simulation:
                            wall_in, wall_flag_out, wall_out, self._wall_force,
                            self._wall_torque, self._wall_ratio)
         t1 = time.perf_counter()
-        result, order = self._pair_scratch(pairs, positions, radii)
+        result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, masses, types, active, self._props, self.dt, update,
                     pairs.history, history_out, result)

@@ -94,6 +94,3 @@ def test_rows_of_pairs_that_stop_touching_are_reset():
     assert was_touching.any()
     expect = empty_pair_result(m)
     assert result.tobytes() == expect.tobytes()
-    # -0.0 is the identity of addition for every value, signed zeros included.
-    values = np.array([0.0, -0.0, 1.5, -2.25, 1e-310, np.inf])
-    assert (values + (-0.0)).tobytes() == values.tobytes()

@@ -1119,8 +1119,9 @@ class HierarchicalGrid:
             _search(self.sorted_xyzr, self.sorted_keys, self.order, self.level_start,
                     self.shapes, self.origins, self.cells, self.slacks, self.reaches,
                     self.dense, self.cell_base, self.cell_start, self.margin,
-                    top_down, chunk_bounds, buffer.chunks, buffer.first, buffer.second, buffer.squared_distance,
-                    buffer.start, buffer.capacity, buffer.count, candidates)
+                    top_down, chunk_bounds, buffer.chunks, buffer.first, buffer.second,
+                    buffer.squared_distance, buffer.start, buffer.capacity, buffer.count,
+                    candidates)
 
         # A first guess of 4 pairs per particle; overflowing chunks are redone.
         buffer = search_in_chunks(search, 4 * np.diff(chunk_bounds) + 64, chunk_order)

@@ -111,9 +111,6 @@ class PairBuffer:
                    np.empty(total, np.float64), start, capacity,
                    np.zeros(capacity.shape[0], np.int64), np.asarray(chunks, np.int64))
 
-    def overflowed(self) -> bool:
-        return bool((self.count > self.capacity).any())
-
 
 def search_in_chunks(search: Callable[[PairBuffer], None], capacity: np.ndarray,
                      chunk_order: np.ndarray | None = None) -> PairBuffer:

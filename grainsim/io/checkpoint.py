@@ -90,8 +90,7 @@ STATE_ATTRIBUTES = frozenset(_PARTICLE_ARRAYS + _COUNTERS + _SCRATCH)
 CONFIG_ATTRIBUTES = frozenset((
     "model", "grid", "cell_size", "gravity", "max_overlap", "reorder_every", "materials",
     "wall_material", "tables", "_props", "_model_code", "_wall_axis", "_wall_upper", "_open",
-    "box", "n", "_spare", "_wall_force", "_wall_torque", "_wall_ratio", "_pair_store",
-    "_pair_store_list", "_pair_order", "_callbacks",
+    "box", "n", "_spare", "_wall_force", "_wall_torque", "_wall_ratio", "_callbacks",
     "threads"))
 
 

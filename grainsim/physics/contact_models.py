@@ -235,43 +235,34 @@ def empty_pair_result(m: int) -> np.ndarray:
 TOUCH_BLOCK = 1024
 
 
-@njit(cache=True, inline="always")
-def _touches(first, second, positions, radii, p):
-    i = first[p]
-    j = second[p]
-    dx = positions[i, 0] - positions[j, 0]
-    dy = positions[i, 1] - positions[j, 1]
-    dz = positions[i, 2] - positions[j, 2]
-    radsum = radii[i] + radii[j]
-    return dx * dx + dy * dy + dz * dz < radsum * radsum
-
-
 @njit(cache=True, parallel=True)
 def touching_first(first, second, positions, radii, order):
     """Within each block of :data:`TOUCH_BLOCK` pairs, those touching now first.
 
-    ``order`` (M,) int64 receives the permutation (a stable partition of every
-    block).  :func:`pair_forces` visits the pairs in this order: in a dense bed
-    about half the candidates touch and touching lasts many steps, so the touch
-    test's branch becomes predictable, while every thread still gets its share
-    of touching pairs.  Any order gives the same results.
+    ``order`` (M,) int64 receives the permutation (touching pairs from the
+    block's start, the others from its end).  :func:`pair_forces` visits the
+    pairs in this order: in a dense bed about half the candidates touch and
+    touching lasts many steps, so the touch test's branch becomes predictable,
+    while every thread still gets its share of touching pairs.  Any order gives
+    the same results.
     """
     m = first.shape[0]
     for b in prange((m + TOUCH_BLOCK - 1) // TOUCH_BLOCK):
-        lo = b * TOUCH_BLOCK
-        hi = min(lo + TOUCH_BLOCK, m)
-        front = lo
-        for p in range(lo, hi):
-            front += _touches(first, second, positions, radii, p)
-        back = front
-        front = lo
-        for p in range(lo, hi):
-            if _touches(first, second, positions, radii, p):
+        front = b * TOUCH_BLOCK
+        back = min(front + TOUCH_BLOCK, m) - 1
+        for p in range(front, back + 1):
+            i = first[p]
+            j = second[p]
+            dx = positions[i, 0] - positions[j, 0]
+            dy = positions[i, 1] - positions[j, 1]
+            dz = positions[i, 2] - positions[j, 2]
+            radsum = radii[i] + radii[j]
+            if dx * dx + dy * dy + dz * dz < radsum * radsum:
                 order[front] = p
                 front += 1
             else:
                 order[back] = p
-                back += 1
+                back -= 1
 
 
 @njit(cache=True, parallel=True)
@@ -323,24 +314,24 @@ def pair_forces(model, order, first, second, positions, velocities, omegas, radi
         history_out[p, 1] = s2
         history_out[p, 2] = s3
         if not touch:
-            if result[p, 12] != -1.0:
-                for c in range(12):
+            if result[p, PAIR_RATIO] != -1.0:
+                for c in range(PAIR_RATIO):
                     result[p, c] = -0.0
-                result[p, 12] = -1.0
+                result[p, PAIR_RATIO] = -1.0
             continue
-        result[p, 0] = f1
-        result[p, 1] = f2
-        result[p, 2] = f3
-        result[p, 3] = ta1
-        result[p, 4] = ta2
-        result[p, 5] = ta3
-        result[p, 6] = -f1
-        result[p, 7] = -f2
-        result[p, 8] = -f3
-        result[p, 9] = tb1
-        result[p, 10] = tb2
-        result[p, 11] = tb3
-        result[p, 12] = ratio
+        result[p, PAIR_FORCE] = f1
+        result[p, PAIR_FORCE + 1] = f2
+        result[p, PAIR_FORCE + 2] = f3
+        result[p, PAIR_TORQUE_FIRST] = ta1
+        result[p, PAIR_TORQUE_FIRST + 1] = ta2
+        result[p, PAIR_TORQUE_FIRST + 2] = ta3
+        result[p, PAIR_FORCE_SECOND] = -f1
+        result[p, PAIR_FORCE_SECOND + 1] = -f2
+        result[p, PAIR_FORCE_SECOND + 2] = -f3
+        result[p, PAIR_TORQUE_SECOND] = tb1
+        result[p, PAIR_TORQUE_SECOND + 1] = tb2
+        result[p, PAIR_TORQUE_SECOND + 2] = tb3
+        result[p, PAIR_RATIO] = ratio
 
 
 @njit(cache=True)

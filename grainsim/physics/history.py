@@ -20,16 +20,18 @@ that persist from step to step and dropped when they end, whatever the skin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
+
+from .contact_models import empty_pair_result, touching_first
 
 __all__ = ["PairList", "build_pair_list", "carry_history"]
 
 
 @njit(cache=True)
-def _to_stable(local_pairs, local_to_internal, ids, first, second, key_second, bucket_count):
+def _orient(local_pairs, local_to_internal, ids, first, second, key_second, bucket_count):
     """Canonical orientation of every pair, and the count of pairs per first body."""
     for p in range(local_pairs.shape[0]):
         a = local_to_internal[local_pairs[p, 0]]
@@ -174,6 +176,9 @@ class PairList:
         Tangential springs (m).
     reference : (N, 3) float64
         Internal-order positions when the list was built (Verlet-skin test).
+    pair_result, visit_order : ndarray or None
+        Scratch of the pair pass, derived from the list (see
+        :meth:`force_scratch`); not part of the saved state.
     """
 
     first: np.ndarray
@@ -184,9 +189,31 @@ class PairList:
     neighbor_entry: np.ndarray
     history: np.ndarray
     reference: np.ndarray
+    pair_result: np.ndarray | None = field(default=None, init=False, repr=False,
+                                           compare=False)
+    visit_order: np.ndarray | None = field(default=None, init=False, repr=False,
+                                           compare=False)
 
     def __len__(self) -> int:
         return int(self.first.shape[0])
+
+    def force_scratch(self, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Result rows and visiting order of :func:`~grainsim.physics.contact_models.pair_forces`.
+
+        Made on first use and kept while the list lives: rows of pairs that keep
+        not touching are then never rewritten, and the pairs touching at build
+        time (``reference``) are visited first.
+
+        Parameters
+        ----------
+        radii : (N,) float64
+            Radii in the list's internal order.
+        """
+        if self.pair_result is None or self.visit_order is None:
+            self.pair_result = empty_pair_result(len(self))
+            self.visit_order = np.empty(len(self), np.int64)
+            touching_first(self.first, self.second, self.reference, radii, self.visit_order)
+        return self.pair_result, self.visit_order
 
 
 def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids: np.ndarray,
@@ -215,7 +242,7 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
     second = np.empty(m, np.int64)
     key_second = np.empty(m, np.int64)
     start = np.zeros(n + 1, np.int64)
-    _to_stable(local_pairs, local_to_internal, ids, first, second, key_second, start)
+    _orient(local_pairs, local_to_internal, ids, first, second, key_second, start)
     np.cumsum(start, out=start)
     order = np.empty(m, np.int64)
     _scatter(first, start, order)

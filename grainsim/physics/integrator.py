@@ -27,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .contact_models import PAIR_FORCE, PAIR_FORCE_SECOND, PAIR_RATIO
+
 __all__ = ["kick_drift", "gather_kick"]
 
 
@@ -91,89 +93,9 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
     return moved, left
 
 
-@njit(cache=True, inline="always")
-def _finish_particle(i, f1, f2, f3, t1, t2, t3, worst, positions, velocities, omegas, masses,
-                     inv_mass, inv_inertia, wall_flag, wall_force, wall_torque, wall_overlap,
-                     gravity, dtf, kick, forces, torques, new_velocities, new_omegas):
-    """Add the walls' total and gravity to a particle's pair sum, store it, kick.
-
-    The one ending of both force kernels, so that they add the same terms in
-    the same order.  Returns ``(finite, worst)``: whether the particle's state
-    is finite, and its largest overlap ratio including the walls'.
-    """
-    wf1 = 0.0
-    wf2 = 0.0
-    wf3 = 0.0
-    wt1 = 0.0
-    wt2 = 0.0
-    wt3 = 0.0
-    if wall_flag[i]:
-        wf1 = wall_force[i, 0]
-        wf2 = wall_force[i, 1]
-        wf3 = wall_force[i, 2]
-        wt1 = wall_torque[i, 0]
-        wt2 = wall_torque[i, 1]
-        wt3 = wall_torque[i, 2]
-        worst = max(worst, wall_overlap[i])
-    f1 += wf1
-    f2 += wf2
-    f3 += wf3
-    t1 += wt1
-    t2 += wt2
-    t3 += wt3
-    m = masses[i]
-    f1 += m * gravity[0]
-    f2 += m * gravity[1]
-    f3 += m * gravity[2]
-    forces[i, 0] = f1
-    forces[i, 1] = f2
-    forces[i, 2] = f3
-    torques[i, 0] = t1
-    torques[i, 1] = t2
-    torques[i, 2] = t3
-    v1 = velocities[i, 0]
-    v2 = velocities[i, 1]
-    v3 = velocities[i, 2]
-    w1 = omegas[i, 0]
-    w2 = omegas[i, 1]
-    w3 = omegas[i, 2]
-    if kick:
-        im = dtf * inv_mass[i]
-        ii = dtf * inv_inertia[i]
-        v1 += im * f1
-        v2 += im * f2
-        v3 += im * f3
-        w1 += ii * t1
-        w2 += ii * t2
-        w3 += ii * t3
-        new_velocities[i, 0] = v1
-        new_velocities[i, 1] = v2
-        new_velocities[i, 2] = v3
-        new_omegas[i, 0] = w1
-        new_omegas[i, 1] = w2
-        new_omegas[i, 2] = w3
-    finite = (np.isfinite(positions[i, 0]) and np.isfinite(positions[i, 1])
-              and np.isfinite(positions[i, 2]) and np.isfinite(v1) and np.isfinite(v2)
-              and np.isfinite(v3) and np.isfinite(w1) and np.isfinite(w2)
-              and np.isfinite(w3))
-    return finite, worst
-
-
-@njit(cache=True, inline="always")
-def _inactive_particle(i, velocities, omegas, kick, forces, torques, new_velocities,
-                       new_omegas):
-    for c in range(3):
-        forces[i, c] = 0.0
-        torques[i, c] = 0.0
-    if kick:
-        for c in range(3):
-            new_velocities[i, c] = velocities[i, c]
-            new_omegas[i, c] = omegas[i, c]
-
-
 @njit(cache=True, parallel=True)
-def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas, masses,
-                inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque,
+def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas,
+                masses, inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque,
                 wall_overlap, gravity, dt, kick, max_overlap, forces, torques, new_velocities,
                 new_omegas):
     """Per-particle sum of forces stored per pair, then the second half kick.
@@ -193,7 +115,7 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
     neighbor_entry : (2M,) int64
         Pair index ``p`` where the particle is the pair's first body, ``~p``
         where it is the second; sorted by the partner's stable id.
-    pair_result : (M, 13) float64
+    pair_result : (M, PAIR_COLUMNS) float64
         Rows of :func:`~grainsim.physics.contact_models.pair_forces`: force and
         torque on the first body, force and torque on the second, overlap
         ratio (-0.0 terms and ratio -1 for pairs that do not touch).
@@ -230,8 +152,13 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
     bad = n
     for i in prange(n):
         if not active[i]:
-            _inactive_particle(i, velocities, omegas, kick, forces, torques, new_velocities,
-                               new_omegas)
+            for c in range(3):
+                forces[i, c] = 0.0
+                torques[i, c] = 0.0
+            if kick:
+                for c in range(3):
+                    new_velocities[i, c] = velocities[i, c]
+                    new_omegas[i, c] = omegas[i, c]
             continue
         f1 = 0.0
         f2 = 0.0
@@ -240,13 +167,15 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
         t2 = 0.0
         t3 = 0.0
         worst = -1.0
+        # ---- pairs, in increasing partner stable id ----
         for k in range(neighbor_start[i], neighbor_start[i + 1]):
             e = neighbor_entry[k]
             p = e if e >= 0 else ~e
-            # Columns 0-5 are the first body's terms, 6-11 the second's; a pair
-            # that does not touch holds -0.0 there, which adds nothing (not even
-            # to the sign of a zero): no branch on whether it touches.
-            o = 0 if e >= 0 else 6
+            # The first body's force and torque, or the second body's: six
+            # consecutive columns.  A pair that does not touch holds -0.0 there,
+            # which adds nothing (not even to the sign of a zero): no branch on
+            # whether it touches.
+            o = PAIR_FORCE if e >= 0 else PAIR_FORCE_SECOND
             row = pair_result[p]
             f1 += row[o]
             f2 += row[o + 1]
@@ -254,11 +183,63 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
             t1 += row[o + 3]
             t2 += row[o + 4]
             t3 += row[o + 5]
-            worst = max(worst, row[12])
-        finite, worst = _finish_particle(
-            i, f1, f2, f3, t1, t2, t3, worst, positions, velocities, omegas, masses,
-            inv_mass, inv_inertia, wall_flag, wall_force, wall_torque, wall_overlap, gravity,
-            dtf, kick, forces, torques, new_velocities, new_omegas)
+            worst = max(worst, row[PAIR_RATIO])
+        # ---- the walls' total (wall_forces_sparse), then gravity ----
+        wf1 = 0.0
+        wf2 = 0.0
+        wf3 = 0.0
+        wt1 = 0.0
+        wt2 = 0.0
+        wt3 = 0.0
+        if wall_flag[i]:
+            wf1 = wall_force[i, 0]
+            wf2 = wall_force[i, 1]
+            wf3 = wall_force[i, 2]
+            wt1 = wall_torque[i, 0]
+            wt2 = wall_torque[i, 1]
+            wt3 = wall_torque[i, 2]
+            worst = max(worst, wall_overlap[i])
+        f1 += wf1
+        f2 += wf2
+        f3 += wf3
+        t1 += wt1
+        t2 += wt2
+        t3 += wt3
+        m = masses[i]
+        f1 += m * gravity[0]
+        f2 += m * gravity[1]
+        f3 += m * gravity[2]
+        forces[i, 0] = f1
+        forces[i, 1] = f2
+        forces[i, 2] = f3
+        torques[i, 0] = t1
+        torques[i, 1] = t2
+        torques[i, 2] = t3
+        v1 = velocities[i, 0]
+        v2 = velocities[i, 1]
+        v3 = velocities[i, 2]
+        w1 = omegas[i, 0]
+        w2 = omegas[i, 1]
+        w3 = omegas[i, 2]
+        if kick:
+            im = dtf * inv_mass[i]
+            ii = dtf * inv_inertia[i]
+            v1 += im * f1
+            v2 += im * f2
+            v3 += im * f3
+            w1 += ii * t1
+            w2 += ii * t2
+            w3 += ii * t3
+            new_velocities[i, 0] = v1
+            new_velocities[i, 1] = v2
+            new_velocities[i, 2] = v3
+            new_omegas[i, 0] = w1
+            new_omegas[i, 1] = w2
+            new_omegas[i, 2] = w3
+        finite = (np.isfinite(positions[i, 0]) and np.isfinite(positions[i, 1])
+                  and np.isfinite(positions[i, 2]) and np.isfinite(v1) and np.isfinite(v2)
+                  and np.isfinite(v3) and np.isfinite(w1) and np.isfinite(w2)
+                  and np.isfinite(w3))
         if not finite or worst > max_overlap:
             bad = min(bad, ids[i])
     return bad
