@@ -16,7 +16,10 @@ bed is settled once (2 threads) and its engine state is copied
 configuration: both grids (``center``, ``overlap``), 1 and 2 threads.
 LIGGGHTS: the deck ``../shared/peers/liggghts-settle.in`` (``neigh_modify
 delay 0 every 1 check yes``, skin 0.5 mm), 1 and 2 MPI ranks, its own "Loop
-time" per run.
+time" per run.  With 2 ranks it also runs with ``processors * * 1`` added: the
+deck leaves the split to LIGGGHTS, which cuts the tallest axis (z), so the
+settled bed lies in one rank's half and the other rank idles; split sideways,
+LIGGGHTS scales.  Ratios are to the fastest LIGGGHTS run at the same core count.
 
 Printed: ns per particle-step (median), grainsim's per-phase split and
 rebuild counts, the speed ratio to LIGGGHTS at the same core count, bed height
@@ -94,7 +97,8 @@ def time_grainsim(scene, state, grid, threads, steps, repeats):
     return {**best, "all_ns": [r["ns"] for r in runs], **end}
 
 
-def run_liggghts(scene, ranks, settle_steps, steps, repeats):
+def run_liggghts(scene, ranks, settle_steps, steps, repeats, processors=None):
+    """Run the deck with ``ranks`` MPI ranks; ``processors``: a ``processors`` command to add."""
     exe = shutil.which("liggghts")
     if exe is None or not DECK.is_file():
         return None
@@ -110,6 +114,9 @@ def run_liggghts(scene, ranks, settle_steps, steps, repeats):
                          + " ".join(repr(float(c)) for c in p))
         (tmp / "data.in").write_text("\n".join(lines) + "\n")
         deck = DECK.read_text()
+        if processors:
+            deck = re.sub(r"^(atom_style .*)$", lambda m: m.group(1) + "\n" + processors, deck,
+                          count=1, flags=re.M)
         deck = re.sub(r"^run 20000$", f"run {settle_steps}", deck, flags=re.M)
         deck = re.sub(r"^run 2000$", "\n".join([f"run {steps}"] * repeats), deck, flags=re.M)
         deck = deck.replace("thermo 1000", f"thermo {steps}")
@@ -174,11 +181,23 @@ def main() -> None:
             log(f"LIGGGHTS {threads} rank(s)")
             rows.append((f"LIGGGHTS {threads} rank(s)", threads,
                          run_liggghts(scene, threads, args.settle, args.steps, args.repeats)))
+            if threads > 1:
+                # The deck leaves the domain split to LIGGGHTS, which cuts the
+                # tallest axis, z: the settled bed then lies in one rank's half
+                # and the other idles.  A LIGGGHTS user splits a bed sideways.
+                log(f"LIGGGHTS {threads} ranks, processors * * 1")
+                rows.append((f"LIGGGHTS {threads} ranks * * 1", threads,
+                             run_liggghts(scene, threads, args.settle, args.steps,
+                                          args.repeats, processors="processors * * 1")))
 
     print(f"settle scene, N = {n}, {args.settle} settling + {args.steps} timed steps "
           f"x {args.repeats} repeats (median), dt = {DT:g} s, skin = {SKIN * 1e3:g} mm; "
           f"{platform.node()}, {os.cpu_count()} cores, shared and noisy: compare ratios")
-    base = {t: row["ns"] for name, t, row in rows if row and name.startswith("LIGGGHTS")}
+    # Ratios are to the fastest LIGGGHTS run at the same core count.
+    base: dict[int, float] = {}
+    for name, t, row in rows:
+        if row and name.startswith("LIGGGHTS"):
+            base[t] = min(base.get(t, row["ns"]), row["ns"])
     ref = next((row for name, _, row in rows if row and name.startswith("LIGGGHTS")), None)
     gs = [row for name, _, row in rows if row and name.startswith("grainsim")]
     print(f"{'run':24s} {'ns/p-step':>9s} {'vs LIGGGHTS':>11s} {'rebuilds':>8s} "
