@@ -388,6 +388,10 @@ class Simulation:
         out[self._ids] = internal
         return out
 
+    def _internal_index(self) -> np.ndarray:
+        """Internal index of every stable id, shape (N,) (the inverse of ``_ids``)."""
+        return self._stable(np.arange(self.n, dtype=np.int64))
+
     @property
     def positions(self) -> np.ndarray:
         """Centres (m), shape (N, 3), input order (a copy)."""
@@ -466,14 +470,14 @@ class Simulation:
         """
         self._setup()
         pl = self._pairs
-        a, b = pl.first, pl.second
+        order = pl.stable_order(self._ids)
+        a, b = pl.first[order], pl.second[order]
         d = self._x[a] - self._x[b]
         rsq = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
         rs = self._radii[a] + self._radii[b]
         touch = (rsq < rs * rs) & self._active[a] & self._active[b]
-        pairs = np.stack([self._ids[a[touch]], pl.key_second[touch]], axis=1)
-        order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-        return pairs[order], pl.history[touch][order]
+        pairs = np.stack([self._ids[a[touch]], pl.key_second[order][touch]], axis=1)
+        return pairs, pl.history[order][touch]
 
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
@@ -484,7 +488,7 @@ class Simulation:
         ``-m g . x``.  Sums run over active particles in stable-id order.
         """
         self._setup()
-        order = np.argsort(self._ids)
+        order = self._internal_index()
         act = self._active[order]
         m = self._mass[order][act]
         v = self._v[order][act]
@@ -495,8 +499,8 @@ class Simulation:
         rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
         potential = -float(np.sum(m * (x @ self.gravity)))
         pl = self._pairs
-        pair_order = np.lexsort((pl.key_second, self._ids[pl.first]))
-        elastic = pair_elastic_energy(self._model_code, pl.first, pl.second, pair_order,
+        elastic = pair_elastic_energy(self._model_code, pl.first, pl.second,
+                                      pl.stable_order(self._ids),
                                       self._x, self._radii, self._types, self._active,
                                       self._props, pl.history)
         elastic += wall_elastic_energy(self._model_code, order, self._x, self._radii,
@@ -589,10 +593,8 @@ class Simulation:
         pl = build_pair_list(local_pairs, local, ids, positions.copy())
         if old is not None and len(pl) and len(old):
             # The old list is in the internal order of before this step (self._ids).
-            old_index_of_id = np.empty(self.n, np.int64)
-            old_index_of_id[self._ids] = np.arange(self.n, dtype=np.int64)
-            carry_history(old.start, old.key_second, old.history, old_index_of_id, pl.start,
-                          pl.key_second, ids, pl.history)
+            carry_history(old.start, old.key_second, old.history, self._internal_index(),
+                          pl.start, pl.key_second, ids, pl.history)
         timings["history"] += time.perf_counter() - t1
         return pl
 

@@ -187,7 +187,7 @@ def test_many_contacts_per_particle_overflow_the_first_guess(grid):
 
 
 @pytest.mark.parametrize("grid", ["center", "overlap", "hierarchical"])
-def test_one_crowded_chunk_is_searched_again_alone(grid):
+def test_one_crowded_chunk_that_overflows_its_slice_gives_exact_pairs(grid):
     """200 mutually touching spheres among 12,000 isolated ones overflow one chunk."""
     side = 23
     lattice = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1)

@@ -53,23 +53,23 @@ class ContactForces:
 def contact_forces(sim: Simulation) -> ContactForces:
     """Normal and tangential force of every touching particle pair at the current state."""
     sim.contacts()  # public call that makes sure the pair list exists
-    pl = sim._pairs  # PRIVATE: the pair list (stable-id order) and its tangential springs
+    pl = sim._pairs  # PRIVATE: the pair list (internal order) and its tangential springs
     m = len(pl)
     result = empty_pair_result(m)
     history_scratch = np.empty((m, 3))
-    pair_forces(sim._model_code, np.arange(m, dtype=np.int64), pl.first, pl.second, sim._x,
-                sim._v, sim._w, sim._radii, sim._mass, sim._types, sim._active, sim._props,
-                sim.dt, False, pl.history, history_scratch, result)
-    touch = result[:, PAIR_RATIO] >= 0.0
-    first, second = pl.first[touch], pl.second[touch]
-    f = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
+    # Visited in stable-id order (any order gives the same rows), read in it too.
+    order = pl.stable_order(sim._ids)
+    pair_forces(sim._model_code, order, pl.first, pl.second, sim._x, sim._v, sim._w,
+                sim._radii, sim._mass, sim._types, sim._active, sim._props, sim.dt, False,
+                pl.history, history_scratch, result)
+    touching = order[result[order, PAIR_RATIO] >= 0.0]
+    first, second = pl.first[touching], pl.second[touching]
+    f = result[touching, PAIR_FORCE:PAIR_FORCE + 3]
     d = sim._x[first] - sim._x[second]
     normal_dir = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     normal = np.einsum("ij,ij->i", f, normal_dir)[:, None] * normal_dir
-    pairs = np.stack([sim._ids[first], pl.key_second[touch]], axis=1).astype(np.int64)
-    # Stable-id order, whatever the engine's internal order.
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    return ContactForces(pairs[order], normal[order], (f - normal)[order])
+    pairs = np.stack([sim._ids[first], pl.key_second[touching]], axis=1).astype(np.int64)
+    return ContactForces(pairs, normal, f - normal)
 
 
 def _per_wall(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
@@ -121,7 +121,7 @@ def wall_probe(sim: Simulation) -> WallProbe:
     weight ``W`` pushes the floor ``z-`` with ``(0, 0, -W)``).
     """
     forces, touching = _per_wall(sim)
-    order = np.argsort(sim._ids)
+    order = sim._internal_index()  # PRIVATE
     by_wall = {name: -forces[w][order].sum(axis=0) for w, name in enumerate(sim.box.walls)}
     counts = np.empty(sim.n, np.int64)
     counts[sim._ids] = touching.sum(axis=0)

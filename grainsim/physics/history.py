@@ -197,6 +197,16 @@ class PairList:
     def __len__(self) -> int:
         return int(self.first.shape[0])
 
+    def stable_order(self, ids: np.ndarray) -> np.ndarray:
+        """Permutation of the pairs into stable-id order, ``(ids[first], ids[second])``.
+
+        Parameters
+        ----------
+        ids : (N,) int64
+            Stable id of each internal particle (the list's internal order).
+        """
+        return np.lexsort((self.key_second, ids[self.first]))
+
     def force_scratch(self, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Result rows and visiting order of :func:`~grainsim.physics.contact_models.pair_forces`.
 
