@@ -282,6 +282,9 @@ def test_cluster_rows_agree_with_local_run(cluster, settle_run, tmp_path):
     assert _comparable(remote_rows) == _comparable(local_rows)
     assert all(r["contacts_match"] == "True" for r in remote_rows)
     assert "Dask scheduler" in (tmp_path / "report.md").read_text()
+    # Every case ran on the cluster (a fresh folder resumes nothing) and matched.
+    assert len(remote.ran) == len(local.ran) and not remote.skipped
+    assert remote.mismatches == []
 
 
 def test_cluster_worker_with_two_threads_runs_cases_one_at_a_time(cluster):
