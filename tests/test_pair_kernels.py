@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from grainsim.physics.contact_models import (HERTZ, PAIR_RATIO, empty_pair_result, pair_contact,
-                                             pair_forces, touching_first)
+from grainsim.physics.contact_models import (HERTZ, PAIR_COLUMNS, PAIR_RATIO, empty_pair_result,
+                                             pair_contact, pair_forces, touching_first)
 from grainsim.physics.materials import Material, pair_tables
 from numba import njit
 
@@ -34,7 +34,7 @@ def _reference(first, second, positions, velocities, omegas, radii, masses, type
                props, dt, history):
     """Row by row with the scalar definition of a contact."""
     m = first.shape[0]
-    out = np.empty((m, 13))
+    out = np.empty((m, PAIR_COLUMNS))
     springs = np.empty((m, 3))
     for p in range(m):
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
@@ -48,7 +48,7 @@ def _reference(first, second, positions, velocities, omegas, radii, masses, type
         else:
             vals = (-0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0, -0.0,
                     -1.0)
-        for c in range(13):
+        for c in range(PAIR_COLUMNS):
             out[p, c] = vals[c]
     return out, springs
 

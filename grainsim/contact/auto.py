@@ -85,8 +85,9 @@ def _overlap_estimate(radii: np.ndarray, margin: float, extent: np.ndarray,
     box = extent + 2.0 * float(half_widths.max())
     w = dict(COST_WEIGHTS)
     w.update(OVERLAP_WEIGHTS)
-    weights = np.array([w["overlap_particle_ns"], w["entry_ns"], w["encounter_ns"],
-                        w["cell_ns"]])
+    weights = overlap_cost_weights({"particle_ns": w["overlap_particle_ns"],
+                                    "entry_ns": w["entry_ns"],
+                                    "encounter_ns": w["encounter_ns"], "cell_ns": w["cell_ns"]})
     values, counts = radius_classes(half_widths)
     # The size is the 1-Particle:N-Cells grid's own default, so that choosing
     # "overlap" here means exactly what grid="overlap" builds.

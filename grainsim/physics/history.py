@@ -219,7 +219,7 @@ class PairList:
         radii : (N,) float64
             Radii in the list's internal order.
         """
-        if self.pair_result is None or self.visit_order is None:
+        if self.pair_result is None:  # both are made together
             self.pair_result = empty_pair_result(len(self))
             self.visit_order = np.empty(len(self), np.int64)
             touching_first(self.first, self.second, self.reference, radii, self.visit_order)
