@@ -160,15 +160,18 @@ def _as_real_scalar(value: Any, name: str) -> float:
     return result
 
 
-def validate_margin(margin: Any) -> float:
-    """Return ``margin`` as a float after checking it is finite and >= 0."""
-    m = _as_real_scalar(margin, "margin")
+def validate_margin(margin: Any, name: str = "margin") -> float:
+    """Return ``margin`` as a float after checking it is finite and >= 0.
+
+    ``name`` is what the message calls it (the engine passes ``"skin"``).
+    """
+    m = _as_real_scalar(margin, name)
     if not math.isfinite(m):
-        raise ValueError(f"margin must be finite, got {m!r}")
+        raise ValueError(f"{name} must be finite, got {m!r}")
     if m < 0.0:
-        raise ValueError(f"margin must be >= 0, got {m!r}")
+        raise ValueError(f"{name} must be >= 0, got {m!r}")
     if m > MAX_MAGNITUDE:
-        raise ValueError(f"margin = {m!r} exceeds the supported {MAX_MAGNITUDE:g}")
+        raise ValueError(f"{name} = {m!r} exceeds the supported {MAX_MAGNITUDE:g}")
     return m
 
 
