@@ -32,7 +32,6 @@ Not part of the test suite.
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import platform
 import re
@@ -48,7 +47,6 @@ import numba
 import numpy as np
 
 import grainsim
-from grainsim.io.checkpoint import restore_simulation_state, simulation_state
 from grainsim.scenes import SETTLE_MATERIAL, SETTLE_WALLS, settle_particles
 
 DECK = Path(__file__).resolve().parents[1].parent / "shared" / "peers" / "liggghts-settle.in"
@@ -74,9 +72,7 @@ def physics(sim):
 def time_grainsim(scene, state, grid, threads, steps, repeats):
     numba.set_num_threads(threads)
     sim = make_sim(scene, grid, threads)
-    arrays, counters = state   # copies: restore adopts the arrays it is given
-    restore_simulation_state(sim, {k: v.copy() for k, v in arrays.items()},
-                             copy.deepcopy(counters))
+    sim.load_state_dict(state)   # the settled bed, on this grid (load_state_dict copies)
     runs = []
     end = None
     for k in range(repeats):
@@ -168,7 +164,7 @@ def main() -> None:
     t0 = time.perf_counter()
     sim.run(args.settle)
     log(f"  settled in {time.perf_counter() - t0:.1f} s")
-    state = simulation_state(sim)
+    state = sim.state_dict()
     del sim
 
     rows = []

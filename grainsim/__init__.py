@@ -19,9 +19,15 @@ __version__ = "0.1.0"
 __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid",
            "OverlapGrid", "build_grid", "find_contacts", "__version__"]
 from . import scenes
+from .observables import ContactForces, Stress, WallForces
 from .physics import Material
-from .simulation import Simulation, SimulationError
+from .simulation import Simulation, SimulationError, WriterError
+from .triggers import Periodic, PeriodicTime, Trigger
 
-__all__ += ["Material", "Simulation", "SimulationError", "scenes"]
-from .io import load_scene  # scene files (issue 5)
-__all__ += ["load_scene"]
+__all__ += ["ContactForces", "Material", "Periodic", "PeriodicTime", "Simulation",
+            "SimulationError", "Stress", "Trigger", "WallForces", "WriterError", "scenes"]
+from .io import (CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene,
+                 save_checkpoint)
+
+__all__ += ["CheckpointWriter", "LogWriter", "VTKWriter", "load_checkpoint", "load_scene",
+            "save_checkpoint"]

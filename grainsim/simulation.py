@@ -1,13 +1,15 @@
-"""``Simulation``: contact detection and DEM physics composed, with timers and callbacks.
+"""``Simulation``: contact detection and DEM physics composed, with timers and writers.
 
 Quick start::
 
     mat = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                             restitution=0.5, friction=0.5)
     sim = grainsim.Simulation.from_arrays(positions, radii, box=(lo, hi), material=mat)
-    sim.run(1000)
+    sim.add_writer(lambda s: print(s.step_count, s.energy()["kinetic"]),
+                   grainsim.Periodic(1000))
+    sim.run(10_000)
     sim.positions, sim.velocities, sim.angular_velocities   # (N, 3), input order
-    sim.time, sim.step_count, sim.timings
+    state = sim.state_dict()                                # everything to continue
 
 How a step runs (see :mod:`grainsim.physics.integrator`): half kick and drift;
 the pair list is rebuilt with a Verlet skin when some particle has moved more
@@ -19,10 +21,11 @@ torques stored per pair), then one parallel pass per particle that adds its
 pairs' stored terms in stable-id order of the partner, the walls and gravity,
 and applies the second half kick (:func:`grainsim.physics.integrator.gather_kick`).
 Timers: ``integration`` is the first half kick and drift, ``walls`` the wall
-pass, ``forces`` the pair pass plus the sum and second kick.  Every few rebuilds
-the particles are reordered internally by grid cell for memory locality (the
-pair list follows that order); results do not depend on that order, on the
-grid, on the skin or on the thread count, bit for bit.
+pass, ``forces`` the pair pass plus the sum and second kick, ``writers`` the
+writers attached with :meth:`Simulation.add_writer`.  Every few rebuilds the
+particles are reordered internally by grid cell for memory locality (the pair
+list follows that order); results do not depend on that order, on the grid,
+on the skin or on the thread count, bit for bit.
 
 Every step writes into spare buffers (swapped, never copied) and swaps them in
 only when the step is sound, so when a step fails (non-finite values, or an overlap beyond
@@ -34,26 +37,34 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
-import numba
 import numpy as np
 from numba import njit, prange
 
 from .contact import GRIDS, find_contacts
-from .physics.contact_models import MODELS, pair_elastic_energy, pair_forces
+from .contact.touch import touching
+from .contact.validation import validate_cell_size, validate_margin, validate_particles
+from .observables import (ContactForces, Stress, WallForces, contact_stress, kinetic_stress,
+                          segment_fraction_inside, validate_region)
+from .physics.contact_models import (MODELS, PAIR_FORCE, PAIR_RATIO, empty_pair_result,
+                                     pair_elastic_energy, pair_forces)
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables
 from .physics.timestep import default_time_step
 from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
+from .threads import threads as thread_count, validate_threads
+from .triggers import Periodic, Trigger
 
-__all__ = ["Simulation", "SimulationError", "PHASES", "DEFAULT_SKIN_FRACTION",
-           "DEFAULT_MAX_OVERLAP", "DEFAULT_REORDER_EVERY"]
+__all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORMAT",
+           "DEFAULT_SKIN_FRACTION", "DEFAULT_MAX_OVERLAP", "DEFAULT_REORDER_EVERY"]
 
-#: Timer names, in the order a step runs them.
+#: Timer names, in the order a step runs them (``writers``: after the step).
 PHASES = ("integration", "reorder", "grid_build", "pair_search", "history", "forces", "walls",
-          "callbacks")
+          "writers")
+#: Version of :meth:`Simulation.state_dict`'s layout.
+STATE_FORMAT = 1
 #: Default Verlet skin, as a fraction of the largest radius.
 DEFAULT_SKIN_FRACTION = 0.4
 #: Default limit on overlap / (smaller) radius; beyond it a step is an error.
@@ -85,10 +96,64 @@ class SimulationError(RuntimeError):
         self.particle = particle
 
 
+class WriterError(RuntimeError):
+    """A writer raised; the run stopped after the last completed step.
+
+    The writer's own exception is chained (``__cause__``).
+
+    Attributes
+    ----------
+    step : int
+        Step count at which the writer ran (that step is complete and kept).
+    writer : object
+        The writer that raised.
+    """
+
+    def __init__(self, message: str, step: int, writer: Any) -> None:
+        super().__init__(message)
+        self.step = step
+        self.writer = writer
+
+
 @dataclass
-class _Callback:
-    function: Callable[["Simulation"], Any]
-    every: int
+class WriterEntry:
+    """A writer attached to a simulation, with its trigger.
+
+    Attributes
+    ----------
+    writer : callable
+        Called as ``writer(sim)``.
+    trigger : Trigger
+    last_step : int or None
+        Step count at which it last ran in this process.
+    """
+
+    writer: Callable[["Simulation"], Any]
+    trigger: Trigger
+    last_step: int | None = None
+
+
+@dataclass
+class _StepBuffers:
+    """Where a step writes its result before it is committed (swapped, never copied)."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    omegas: np.ndarray
+    forces: np.ndarray
+    torques: np.ndarray
+    active: np.ndarray
+    wall_springs: np.ndarray
+    wall_flag: np.ndarray
+    #: Half-step velocities: scratch of one step, never committed.
+    half_velocities: np.ndarray
+    half_omegas: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, walls: int) -> "_StepBuffers":
+        vectors = [np.empty((n, 3)) for _ in range(5)]
+        return cls(*vectors, np.empty(n, np.bool_), np.empty((n, walls, 3)),
+                   np.empty(n, np.bool_), np.empty((n, 3)), np.empty((n, 3)))
 
 
 def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
@@ -102,6 +167,22 @@ def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
     if bad.size:
         raise ValueError(f"{name}[{bad[0]}] is not finite: {array[bad[0]].tolist()}")
     return np.ascontiguousarray(array)
+
+
+#: Keys of a state dict: name -> (dtype kind, shape with N, M, W for particles,
+#: pairs and walls; () for a scalar).
+_STATE_ARRAYS = {
+    "ids": ("i", ("N",)), "radii": ("f", ("N",)), "types": ("i", ("N",)),
+    "active": ("b", ("N",)), "positions": ("f", ("N", 3)), "velocities": ("f", ("N", 3)),
+    "angular_velocities": ("f", ("N", 3)), "forces": ("f", ("N", 3)),
+    "torques": ("f", ("N", 3)), "wall_springs": ("f", ("N", "W", 3)),
+    "pairs": ("i", ("M", 2)), "pair_springs": ("f", ("M", 3)),
+    "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
+}
+_STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
+_STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
+#: Every key of :meth:`Simulation.state_dict`.
+STATE_KEYS = tuple(_STATE_ARRAYS) + _STATE_INTEGERS + _STATE_FLOATS
 
 
 @njit(cache=True, parallel=True)
@@ -169,6 +250,13 @@ class Simulation:
         setting (``numba.set_num_threads``), or 1 below :data:`SERIAL_BELOW`
         particles.  Results are bit-identical with any thread count.
 
+    Notes
+    -----
+    State as a value: :meth:`state_dict` gives everything needed to continue
+    exactly, :meth:`from_state_dict` (or :meth:`load_state_dict` on a
+    simulation with the same particles) continues from it, bit for bit.
+    Outputs during a run: :meth:`add_writer` with a trigger.
+
     Raises
     ------
     ValueError
@@ -185,28 +273,26 @@ class Simulation:
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None
                  ) -> None:
+        self._construct(positions, radii, velocities, angular_velocities, box, walls,
+                        material, types, wall_material, model, grid, cell_size, skin, dt,
+                        gravity, max_overlap, reorder_every, threads)
+        self._check_placement()
+
+    def _construct(self, positions, radii, velocities, angular_velocities, box, walls,
+                   material, types, wall_material, model, grid, cell_size, skin, dt, gravity,
+                   max_overlap, reorder_every, threads) -> None:
+        """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
             raise ValueError(f"unknown model {model!r}; choose one of {sorted(MODELS)}")
         if not isinstance(grid, str) or grid not in GRIDS:
             raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
-        try:
-            x = np.array(positions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError("positions must be a numeric array of shape (N, 3)") from None
-        if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] == 0:
-            raise ValueError(f"positions must have shape (N, 3) with N >= 1, got {x.shape}")
+        # The contact finders' own checks: shapes, finiteness, supported magnitudes.
+        x, r = validate_particles(positions, radii)
         n = x.shape[0]
-        x = _as_vectors("positions", x, n)
-        try:
-            r = np.array(radii, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"radii must be a numeric array of shape ({n},)") from None
-        if r.shape != (n,):
-            raise ValueError(f"radii must have shape ({n},) to match positions, got {r.shape}")
-        bad = np.flatnonzero(~(np.isfinite(r) & (r > 0)))
-        if bad.size:
-            raise ValueError(f"radii must be positive and finite; radii[{bad[0]}] = {r[bad[0]]!r}")
+        if n == 0:
+            raise ValueError("positions must have shape (N, 3) with N >= 1, got (0, 3)")
+        x, r = x.copy(), r.copy()
         v = np.zeros((n, 3)) if velocities is None else _as_vectors("velocities", velocities, n)
         w = (np.zeros((n, 3)) if angular_velocities is None
              else _as_vectors("angular_velocities", angular_velocities, n))
@@ -214,22 +300,7 @@ class Simulation:
         materials = self._materials(material)
         if wall_material is not None and not isinstance(wall_material, Material):
             raise ValueError(f"wall_material must be a Material, got {type(wall_material).__name__}")
-        if types is None:
-            if len(materials) > 1:
-                raise ValueError(f"{len(materials)} materials given but no types: pass types=, "
-                                 f"the material index of each particle")
-            type_of = np.zeros(n, np.int64)
-        else:
-            type_arr = np.asarray(types)
-            if type_arr.shape != (n,):
-                raise ValueError(f"types must have shape ({n},), got {type_arr.shape}")
-            if type_arr.dtype.kind not in "iub":
-                raise ValueError(f"types must be integers, got dtype {type_arr.dtype}")
-            type_of = type_arr.astype(np.int64)
-            bad = np.flatnonzero((type_of < 0) | (type_of >= len(materials)))
-            if bad.size:
-                raise ValueError(f"types[{bad[0]}] = {type_of[bad[0]]} is not a material index "
-                                 f"in [0, {len(materials)})")
+        type_of = self._types_of(types, n, len(materials))
         if model == "linear":
             for k, mat in enumerate(materials + ([wall_material] if wall_material else [])):
                 if mat.normal_stiffness is None or mat.tangential_stiffness is None:
@@ -240,33 +311,19 @@ class Simulation:
         if box is None:
             box = ((x - r[:, None]).min(axis=0), (x + r[:, None]).max(axis=0))
         self.box = Box.make(box, walls)
-        outside = np.flatnonzero(((x < self.box.lo) | (x > self.box.hi)).any(axis=1))
-        if outside.size:
-            k = outside[0]
-            raise ValueError(f"particle {k} at {x[k].tolist()} is outside the box "
-                             f"lo={self.box.lo.tolist()} hi={self.box.hi.tolist()}")
         g = np.asarray(gravity, dtype=np.float64)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be a finite 3-vector, got {gravity!r}")
-        if skin is None:
-            skin = DEFAULT_SKIN_FRACTION * float(r.max())
-        skin = float(skin)
-        if not (math.isfinite(skin) and skin >= 0.0):
-            raise ValueError(f"skin must be finite and >= 0, got {skin!r}")
+        skin = validate_margin(DEFAULT_SKIN_FRACTION * float(r.max()) if skin is None else skin,
+                               "skin")
         max_overlap = float(max_overlap)
         if not (0.0 < max_overlap < 1.0):
             raise ValueError(f"max_overlap must lie in (0, 1), got {max_overlap!r}")
-        if not (isinstance(reorder_every, (int, np.integer)) and reorder_every >= 0):
+        if isinstance(reorder_every, bool) or not (isinstance(reorder_every, (int, np.integer))
+                                                   and reorder_every >= 0):
             raise ValueError(f"reorder_every must be an integer >= 0, got {reorder_every!r}")
-        if threads is not None and not (isinstance(threads, (int, np.integer))
-                                        and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
-            raise ValueError(f"threads must be an integer in [1, "
-                             f"{numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
-        self.threads = None if threads is None else int(threads)
-        if cell_size is not None:
-            cell_size = float(cell_size)
-            if not (math.isfinite(cell_size) and cell_size > 0):
-                raise ValueError(f"cell_size must be positive and finite, got {cell_size!r}")
+        self.threads = validate_threads(threads)
+        cell_size = validate_cell_size(cell_size)
 
         density = np.array([m.density for m in materials])[type_of]
         mass = 4.0 / 3.0 * math.pi * r ** 3 * density
@@ -310,11 +367,7 @@ class Simulation:
         # (and _wall_buf[i] unused); see grainsim.physics.walls.wall_forces_sparse.
         self._wall_buf = np.zeros((n, nw, 3))
         self._wall_flag = np.zeros(n, np.bool_)
-        self._spare = [np.empty((n, 3)) for _ in range(5)] + [np.empty(n, np.bool_),
-                                                               np.empty((n, nw, 3)),
-                                                               np.empty(n, np.bool_)]
-        # Half-step velocities (scratch, never committed): the last two entries of _spare.
-        self._spare += [np.empty((n, 3)), np.empty((n, 3))]
+        self._spare = _StepBuffers.empty(n, nw)
         # Walls' total force, torque, overlap per particle (rows valid where flagged).
         self._wall_force = np.empty((n, 3))
         self._wall_torque = np.empty((n, 3))
@@ -322,7 +375,7 @@ class Simulation:
         self._pairs: PairList | None = None
         self._history_buffers = [np.empty((0, 3)), np.empty((0, 3))]
         self._history_current = 0
-        self._callbacks: list[_Callback] = []
+        self._writers: list[WriterEntry] = []
         self._ready = False
 
         self.time = 0.0
@@ -331,7 +384,6 @@ class Simulation:
         self.reorders = 0
         self.left = 0
         self.timings: dict[str, float] = {phase: 0.0 for phase in PHASES}
-        self._check_initial_overlaps()
 
     # ---- construction helpers -------------------------------------------------------
     @classmethod
@@ -359,7 +411,33 @@ class Simulation:
                 raise ValueError(f"material[{k}] is not a Material: {m!r}")
         return materials
 
-    def _check_initial_overlaps(self) -> None:
+    @staticmethod
+    def _types_of(types: Any, n: int, n_materials: int) -> np.ndarray:
+        if types is None:
+            if n_materials > 1:
+                raise ValueError(f"{n_materials} materials given but no types: pass types=, "
+                                 f"the material index of each particle")
+            return np.zeros(n, np.int64)
+        type_arr = np.asarray(types)
+        if type_arr.shape != (n,):
+            raise ValueError(f"types must have shape ({n},), got {type_arr.shape}")
+        if type_arr.dtype.kind not in "iub":
+            raise ValueError(f"types must be integers, got dtype {type_arr.dtype}")
+        type_of = type_arr.astype(np.int64)
+        bad = np.flatnonzero((type_of < 0) | (type_of >= n_materials))
+        if bad.size:
+            raise ValueError(f"types[{bad[0]}] = {type_of[bad[0]]} is not a material index "
+                             f"in [0, {n_materials})")
+        return type_of
+
+    def _check_placement(self) -> None:
+        """Initial positions inside the box; overlaps within ``max_overlap``."""
+        x = self._x
+        outside = np.flatnonzero(((x < self.box.lo) | (x > self.box.hi)).any(axis=1))
+        if outside.size:
+            k = outside[0]
+            raise ValueError(f"particle {k} at {x[k].tolist()} is outside the box "
+                             f"lo={self.box.lo.tolist()} hi={self.box.hi.tolist()}")
         contacts = find_contacts(self._x, self._radii, grid=self.grid,
                                  cell_size=self.cell_size, margin=self.skin)
         pairs = contacts.pairs
@@ -381,6 +459,262 @@ class Simulation:
                 raise ValueError(f"particle {k} overlaps wall {self.box.walls[w]!r} by "
                                  f"{ratio[k]:.3g} of its radius, beyond "
                                  f"max_overlap={self.max_overlap}")
+
+    # ---- configuration and state as values --------------------------------------------
+    def config(self) -> dict[str, Any]:
+        """The keyword arguments that rebuild this simulation's configuration.
+
+        ``Simulation(positions, radii, types=types, **sim.config())`` is this
+        simulation at step 0 with those particles; :meth:`from_state_dict`
+        takes the same keywords.  Values are plain: lists, floats, strings,
+        :class:`Material` (``dataclasses.asdict`` makes them JSON-ready).
+        ``threads`` is left out: it is a property of the machine, and results
+        do not depend on it.
+        """
+        return {"box": (self.box.lo.tolist(), self.box.hi.tolist()),
+                "walls": tuple(self.box.walls), "material": list(self.materials),
+                "wall_material": self.wall_material, "model": self.model, "grid": self.grid,
+                "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
+                "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
+                "reorder_every": self.reorder_every}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
+
+        Particle arrays are in stable-id (input) order, shape (N, ...); the
+        dict holds copies.  Keys:
+
+        - ``format`` (int): :data:`STATE_FORMAT`;
+        - ``ids`` (N,) int64: the stable ids, ``0 .. N-1``;
+        - ``radii`` (N,) float64 (m), ``types`` (N,) int64, ``active`` (N,) bool;
+        - ``positions``, ``velocities``, ``angular_velocities`` (N, 3) float64
+          (m, m/s, rad/s); ``forces``, ``torques`` (N, 3) float64 (N, N m): those
+          of the last step, which the next step's first half kick uses;
+        - ``wall_springs`` (N, W, 3) float64 (m): tangential springs with each wall
+          of ``sim.box.walls``;
+        - ``pairs`` (M, 2) int64 and ``pair_springs`` (M, 3) float64 (m): the
+          candidate pair list (stable ids ``i < j``, rows sorted), touching or
+          not, with their tangential springs;
+        - ``verlet_reference`` (N, 3) float64 (m): positions at the last pair-list
+          build (the next rebuild happens exactly when it would have);
+        - ``internal_order`` (N,) int64: the stable id held in each internal row
+          (the memory layout; it never changes results);
+        - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
+          ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of :data:`PHASES`.
+
+        Returns
+        -------
+        dict
+
+        Examples
+        --------
+        >>> import grainsim
+        >>> sim = grainsim.Simulation.from_arrays(
+        ...     [[0.01, 0.01, 0.002]], [1e-3], box=([0, 0, 0], [0.02, 0.02, 0.02]),
+        ...     material=grainsim.Material(density=2500.0, youngs_modulus=1e7,
+        ...                                poisson_ratio=0.3, restitution=0.5, friction=0.5))
+        >>> state = sim.run(10).state_dict()
+        >>> state["step_count"], state["positions"].shape
+        (10, (1, 3))
+        >>> again = grainsim.Simulation.from_state_dict(state, **sim.config())
+        >>> bool((again.run(5).positions == sim.run(5).positions).all())
+        True
+        """
+        self._setup()
+        pl = self._pairs
+        order = pl.stable_order(self._ids)
+        pairs = np.stack([self._ids[pl.first[order]], pl.key_second[order]], axis=1)
+        state: dict[str, Any] = {
+            "format": STATE_FORMAT, "ids": np.arange(self.n, dtype=np.int64),
+            "radii": self.radii, "types": self.types, "active": self.active,
+            "positions": self.positions, "velocities": self.velocities,
+            "angular_velocities": self.angular_velocities, "forces": self.forces,
+            "torques": self.torques, "wall_springs": self.wall_history,
+            "pairs": np.ascontiguousarray(pairs, dtype=np.int64),
+            "pair_springs": np.ascontiguousarray(pl.history[order]),
+            "verlet_reference": self._stable(pl.reference),
+            "internal_order": self._ids.copy(),
+            "time": float(self.time), "step_count": int(self.step_count),
+            "rebuilds": int(self.rebuilds), "reorders": int(self.reorders),
+            "left": int(self.left), "dt": float(self.dt), "skin": float(self.skin)}
+        for phase in PHASES:
+            state[f"seconds_{phase}"] = float(self.timings.get(phase, 0.0))
+        return state
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> "Simulation":
+        """Put this simulation in a state from :meth:`state_dict`; returns ``self``.
+
+        The simulation must have the same particles (radii and types), walls,
+        ``dt`` and ``skin`` as the one the state came from; use
+        :meth:`from_state_dict` to build one.  Writers stay attached.  The
+        state is copied.  Nothing is changed unless every check passes.
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad key: missing or unknown keys, another
+            ``format``, a wrong shape or dtype, non-finite values, pairs that
+            are not valid sorted stable-id pairs, or radii, types, ``dt`` or
+            ``skin`` that differ from this simulation's.
+        """
+        arrays = self._validated_state(state)
+        n = self.n
+        order = arrays["internal_order"]
+        index = np.empty(n, np.int64)
+        index[order] = np.arange(n, dtype=np.int64)
+        # Per-particle constants into the saved internal order: ``rows`` are the
+        # current internal rows of the stable ids ``order`` lists.
+        rows = self._internal_index()[order]
+        self._radii, self._mass = self._radii[rows], self._mass[rows]
+        self._inv_mass, self._inv_inertia = self._inv_mass[rows], self._inv_inertia[rows]
+        self._types = self._types[rows]
+        self._ids = order.copy()
+        self._x = np.ascontiguousarray(arrays["positions"][order])
+        self._v = np.ascontiguousarray(arrays["velocities"][order])
+        self._w = np.ascontiguousarray(arrays["angular_velocities"][order])
+        self._f = np.ascontiguousarray(arrays["forces"][order])
+        self._t = np.ascontiguousarray(arrays["torques"][order])
+        self._active = np.ascontiguousarray(arrays["active"][order])
+        springs = np.ascontiguousarray(arrays["wall_springs"][order])
+        self._wall_buf = springs
+        self._wall_flag = np.ascontiguousarray(springs.reshape(n, -1).any(axis=1))
+        # The pair list, in internal indices, with its springs matched by stable key.
+        stable_pairs = arrays["pairs"]
+        reference = np.ascontiguousarray(arrays["verlet_reference"][order])
+        pl = build_pair_list(index[stable_pairs], np.arange(n, dtype=np.int64), self._ids,
+                             reference)
+        if len(pl):
+            key = self._ids[pl.first] * n + pl.key_second
+            saved_key = stable_pairs[:, 0] * n + stable_pairs[:, 1]
+            pl.history = np.ascontiguousarray(
+                arrays["pair_springs"][np.searchsorted(saved_key, key)])
+        self._pairs = pl
+        self._history_buffers = [pl.history, np.empty((0, 3))]
+        self._history_current = 0
+        self._ready = True
+        self.time = float(state["time"])
+        self.step_count = int(state["step_count"])
+        self.rebuilds = int(state["rebuilds"])
+        self.reorders = int(state["reorders"])
+        self.left = int(state["left"])
+        self.timings = {phase: float(state[f"seconds_{phase}"]) for phase in PHASES}
+        for entry in self._writers:
+            entry.last_step = None
+        return self
+
+    @classmethod
+    def from_state_dict(cls, state: Mapping[str, Any], **config: Any) -> "Simulation":
+        """A new simulation in the state ``state`` (from :meth:`state_dict`).
+
+        Parameters
+        ----------
+        state : dict
+            From :meth:`state_dict` (radii, types and, unless given in
+            ``config``, ``dt`` and ``skin`` are taken from it).
+        **config
+            The configuration, as :meth:`config` returns it: ``material``,
+            ``box``, ``walls``, ``model``, ... (and ``threads`` if wanted).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`load_state_dict` and the constructor, before anything is built.
+        """
+        if not isinstance(state, Mapping):
+            raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
+                             f"{type(state).__name__}")
+        for key in ("positions", "radii", "types", "dt", "skin"):
+            if key not in state:
+                raise ValueError(f"state lacks the key {key!r}")
+        options = dict(config)
+        options.setdefault("dt", state["dt"])
+        options.setdefault("skin", state["skin"])
+        for name in ("positions", "radii", "velocities", "angular_velocities", "types"):
+            if name in options:
+                raise ValueError(f"{name} comes from the state; do not pass it in config")
+        sim = cls.__new__(cls)
+        # Particles may have left the box (inactive): the placement checks of a
+        # fresh start do not apply to a state reached by a run.
+        sim._construct(state["positions"], state["radii"], None, None,
+                       options.pop("box", None), options.pop("walls", FACES),
+                       options.pop("material", None), state["types"],
+                       options.pop("wall_material", None), options.pop("model", "hertz"),
+                       options.pop("grid", "center"), options.pop("cell_size", None),
+                       options.pop("skin"), options.pop("dt"),
+                       options.pop("gravity", (0.0, 0.0, -9.81)),
+                       options.pop("max_overlap", DEFAULT_MAX_OVERLAP),
+                       options.pop("reorder_every", DEFAULT_REORDER_EVERY),
+                       options.pop("threads", None))
+        if options:
+            raise ValueError(f"unknown configuration keys {sorted(options)}")
+        return sim.load_state_dict(state)
+
+    def _validated_state(self, state: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """Check every key of a state dict; the arrays, converted (nothing is changed)."""
+        if not isinstance(state, Mapping):
+            raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
+                             f"{type(state).__name__}")
+        missing = [k for k in STATE_KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state lacks the key {missing[0]!r}")
+        unknown = sorted(set(state) - set(STATE_KEYS))
+        if unknown:
+            raise ValueError(f"state has unknown key {unknown[0]!r}")
+        if state["format"] != STATE_FORMAT:
+            raise ValueError(f"state['format'] = {state['format']!r}; this grainsim reads "
+                             f"state format {STATE_FORMAT}")
+        for key in _STATE_INTEGERS:
+            value = state[key]
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"state[{key!r}] must be an integer >= 0, got {value!r}")
+        for key in _STATE_FLOATS:
+            try:
+                value = float(state[key])
+            except (TypeError, ValueError):
+                raise ValueError(f"state[{key!r}] must be a number, got {state[key]!r}") from None
+            if not math.isfinite(value):
+                raise ValueError(f"state[{key!r}] is not finite: {value!r}")
+        for key, mine in (("dt", self.dt), ("skin", self.skin)):
+            if float(state[key]) != mine:
+                raise ValueError(f"state[{key!r}] = {float(state[key])!r} differs from this "
+                                 f"simulation's {key} = {mine!r}; build it with "
+                                 f"Simulation.from_state_dict")
+        sizes = {"N": self.n, "W": len(self.box.walls)}
+        arrays: dict[str, np.ndarray] = {}
+        for key, (kind, shape) in _STATE_ARRAYS.items():
+            value = state[key]
+            if not isinstance(value, np.ndarray):
+                raise ValueError(f"state[{key!r}] must be a NumPy array, got "
+                                 f"{type(value).__name__}")
+            if value.dtype.kind != kind or (kind != "b" and value.dtype.itemsize != 8):
+                wanted = {"i": "int64", "f": "float64", "b": "bool"}[kind]
+                raise ValueError(f"state[{key!r}] has dtype {value.dtype}, needs {wanted}")
+            if key == "pairs" and value.ndim == 2:
+                sizes["M"] = value.shape[0]
+            expected = tuple(sizes.get(s, s) if isinstance(s, str) else s for s in shape)
+            if value.shape != expected:
+                raise ValueError(f"state[{key!r}] has shape {value.shape}, needs {expected}")
+            if kind == "f" and not np.all(np.isfinite(value)):
+                raise ValueError(f"state[{key!r}] holds non-finite values")
+            arrays[key] = value
+        if not np.array_equal(arrays["ids"], np.arange(self.n)):
+            raise ValueError("state['ids'] must be 0 .. N-1 (rows are in stable-id order)")
+        if not np.array_equal(arrays["radii"], self.radii):
+            raise ValueError("state['radii'] differ from this simulation's radii; build it "
+                             "with Simulation.from_state_dict")
+        if not np.array_equal(arrays["types"], self.types):
+            raise ValueError("state['types'] differ from this simulation's types")
+        order = arrays["internal_order"]
+        if not np.array_equal(np.sort(order), np.arange(self.n)):
+            raise ValueError("state['internal_order'] is not a permutation of 0 .. N-1")
+        pairs = arrays["pairs"]
+        if len(pairs):
+            if pairs.min() < 0 or pairs.max() >= self.n or np.any(pairs[:, 0] >= pairs[:, 1]):
+                raise ValueError("state['pairs'] must hold stable ids 0 <= i < j < N")
+            key = pairs[:, 0] * self.n + pairs[:, 1]
+            if np.any(np.diff(key) <= 0):
+                raise ValueError("state['pairs'] rows must be unique and sorted by (i, j)")
+        return arrays
 
     # ---- public state (input order) -------------------------------------------------
     def _stable(self, internal: np.ndarray) -> np.ndarray:
@@ -442,22 +776,16 @@ class Simulation:
         """Number of particles still in the simulation."""
         return int(np.count_nonzero(self._active))
 
-    @property
-    def _wall_history(self) -> np.ndarray:
+    def _dense_wall_springs(self) -> np.ndarray:
         """Wall springs as a dense (N, W, 3) array, internal order (a copy)."""
         return np.where(self._wall_flag[:, None, None], self._wall_buf, 0.0)
-
-    @_wall_history.setter
-    def _wall_history(self, value: np.ndarray) -> None:
-        value = np.array(value, dtype=np.float64)
-        self._wall_buf = np.ascontiguousarray(value)
-        self._wall_flag = np.ascontiguousarray(value.reshape(self.n, -1).any(axis=1))
 
     @property
     def wall_history(self) -> np.ndarray:
         """Tangential springs of particle–wall contacts (m), shape (N, W, 3), input order."""
-        return self._stable(self._wall_history)
+        return self._stable(self._dense_wall_springs())
 
+    # ---- observables ------------------------------------------------------------------
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Touching particle pairs now, with their tangential springs.
 
@@ -472,12 +800,155 @@ class Simulation:
         pl = self._pairs
         order = pl.stable_order(self._ids)
         a, b = pl.first[order], pl.second[order]
-        d = self._x[a] - self._x[b]
-        rsq = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
-        rs = self._radii[a] + self._radii[b]
-        touch = (rsq < rs * rs) & self._active[a] & self._active[b]
+        touch = touching(self._x, self._radii, a, b) & self._active[a] & self._active[b]
         pairs = np.stack([self._ids[a[touch]], pl.key_second[order][touch]], axis=1)
         return pairs, pl.history[order][touch]
+
+    def contact_forces(self) -> ContactForces:
+        """Forces, overlaps, contact points and branch vectors of every touching pair.
+
+        Evaluated at the current state with the step's own kernel
+        (:func:`grainsim.physics.contact_models.pair_forces`) in read-only mode:
+        the tangential springs are read, never advanced, so the force law is
+        exactly the engine's.  Velocities are the full-step velocities held
+        after a step, so damping terms differ from those the step itself used
+        (half-step velocities) by O(dt).
+
+        Returns
+        -------
+        ContactForces
+            Pairs as :meth:`contacts` (stable ids ``i < j``, sorted); see
+            :class:`grainsim.observables.ContactForces` for every field.
+        """
+        self._setup()
+        pl = self._pairs
+        m = len(pl)
+        result = empty_pair_result(m)
+        # Visited and read in stable-id order (any order gives the same rows).
+        order = pl.stable_order(self._ids)
+        pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
+                    self._radii, self._mass, self._types, self._active, self._props, self.dt,
+                    False, pl.history, np.empty((m, 3)), result)
+        touch = order[result[order, PAIR_RATIO] >= 0.0]
+        first, second = pl.first[touch], pl.second[touch]
+        force = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
+        branch = self._x[first] - self._x[second]
+        distance = np.sqrt(np.einsum("ij,ij->i", branch, branch))
+        normal_dir = branch / distance[:, None]
+        normal = np.einsum("ij,ij->i", force, normal_dir)[:, None] * normal_dir
+        overlap = (self._radii[first] + self._radii[second]) - distance
+        point = self._x[first] - (self._radii[first] - 0.5 * overlap)[:, None] * normal_dir
+        pairs = np.stack([self._ids[first], pl.key_second[touch]], axis=1).astype(np.int64)
+        return ContactForces(pairs, normal, force - normal, overlap, point, branch)
+
+    def _wall_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Force of each wall on each particle (W, N, 3) and touching flags (W, N), internal order."""
+        self._setup()
+        n, walls = self.n, len(self.box.walls)
+        forces = np.zeros((walls, n, 3))
+        touch = np.zeros((walls, n), np.bool_)
+        torque = np.empty((n, 3))
+        scratch = np.empty((n, 1, 3))
+        touched = np.empty(n, np.bool_)
+        springs = self._dense_wall_springs()
+        for w in range(walls):
+            history = np.ascontiguousarray(springs[:, w:w + 1, :])
+            force = np.zeros((n, 3))  # only particles touching the wall are written
+            ratio = np.full(n, -1.0)
+            wall_forces_sparse(self._model_code, self._x, self._v, self._w, self._radii,
+                               self._mass, self._types, self._active, self.box.lo, self.box.hi,
+                               np.ascontiguousarray(self._wall_axis[w:w + 1]),
+                               np.ascontiguousarray(self._wall_upper[w:w + 1]), self._props,
+                               self.dt, False, np.any(history != 0.0, axis=(1, 2)), history,
+                               touched, scratch, force, torque, ratio)
+            forces[w] = force
+            touch[w] = ratio >= 0.0
+        return forces, touch
+
+    def _wall_points(self, w: int) -> np.ndarray:
+        """Contact points on wall ``w`` of every particle: centres projected on its plane."""
+        points = self._x.copy()
+        axis = self._wall_axis[w]
+        points[:, axis] = self.box.hi[axis] if self._wall_upper[w] else self.box.lo[axis]
+        return points
+
+    def wall_forces(self) -> WallForces:
+        """Force and torque the particles exert on each wall face, at the current state.
+
+        Each wall's force is the negated sum, over active particles in stable-id
+        order, of that wall's force on them (gravity excluded): a bed of weight
+        ``W`` at rest pushes the floor ``z-`` with ``(0, 0, -W)``.  Torques are
+        about each face's centre.  Evaluated like :meth:`contact_forces`.
+
+        Returns
+        -------
+        WallForces
+            See :class:`grainsim.observables.WallForces`.
+        """
+        forces, touch = self._wall_contacts()
+        order = self._internal_index()
+        lo, hi = self.box.lo, self.box.hi
+        walls = self.box.walls
+        centre = np.tile(0.5 * (lo + hi), (len(walls), 1))
+        force = np.zeros((len(walls), 3))
+        torque = np.zeros((len(walls), 3))
+        for w in range(len(walls)):
+            axis = self._wall_axis[w]
+            centre[w, axis] = hi[axis] if self._wall_upper[w] else lo[axis]
+            on_wall = -forces[w][order]
+            force[w] = on_wall.sum(axis=0)
+            arm = self._wall_points(w)[order] - centre[w]
+            torque[w] = np.cross(arm, on_wall).sum(axis=0)
+        counts = np.empty(self.n, np.int64)
+        counts[self._ids] = touch.sum(axis=0)
+        return WallForces(tuple(walls), force, torque, centre,
+                          touch.sum(axis=1).astype(np.int64), counts)
+
+    def stress(self, region: Any = None) -> Stress:
+        """Love–Weber contact stress and kinetic stress over the box or a region (Pa).
+
+        Compression is positive, as in soil mechanics.  Every particle–particle
+        and particle–wall contact counts with the fraction of its branch
+        segment (centre to centre, or wall contact point to centre) inside the
+        region, which makes the result the exact average of the contact stress
+        over the region; see :mod:`grainsim.observables`.
+
+        Parameters
+        ----------
+        region : (lo, hi), optional
+            Corners of an axis-aligned box (m).  Default: the simulation box.
+
+        Returns
+        -------
+        Stress
+            ``contact`` and ``kinetic`` (3, 3) tensors, their ``total``, the
+            ``volume`` and ``region``.
+
+        Raises
+        ------
+        ValueError
+            When ``region`` is not a pair of finite 3-vectors with ``lo < hi``.
+        """
+        bounds = validate_region(region, self.box.lo, self.box.hi)
+        volume = float(np.prod(bounds[1] - bounds[0]))
+        pairs = self.contact_forces()
+        index = self._internal_index()
+        first = index[pairs.pairs[:, 0]] if len(pairs) else np.empty(0, np.int64)
+        weights = segment_fraction_inside(self._x[first] - pairs.branch, self._x[first],
+                                          bounds)
+        sigma = contact_stress(pairs.force, pairs.branch, weights, volume)
+        forces, touch = self._wall_contacts()
+        for w in range(len(self.box.walls)):
+            rows = np.flatnonzero(touch[w])
+            points = self._wall_points(w)[rows]
+            branch = self._x[rows] - points
+            weights = segment_fraction_inside(points, self._x[rows], bounds)
+            sigma = sigma + contact_stress(forces[w][rows], branch, weights, volume)
+        order = self._internal_index()
+        x = self._x[order]
+        inside = self._active[order] & np.all((x >= bounds[0]) & (x <= bounds[1]), axis=1)
+        kinetic = kinetic_stress(self._mass[order][inside], self._v[order][inside], volume)
+        return Stress(sigma, kinetic, volume, bounds)
 
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
@@ -506,10 +977,15 @@ class Simulation:
         elastic += wall_elastic_energy(self._model_code, order, self._x, self._radii,
                                        self._types, self._active, self.box.lo, self.box.hi,
                                        self._wall_axis, self._wall_upper, self._props,
-                                       self._wall_history)
+                                       self._dense_wall_springs())
         return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}
+
+    def coordination_number(self) -> float:
+        """Mean particle–particle contacts per active particle, ``2 K / N_active``."""
+        n_active = self.n_active
+        return 2.0 * len(self.contacts()[0]) / n_active if n_active else 0.0
 
     @property
     def stats(self) -> dict[str, Any]:
@@ -519,49 +995,110 @@ class Simulation:
                 "candidate_pairs": len(self._pairs) if self._pairs is not None else 0,
                 "contacts": int(len(self.contacts()[0])), "dt": self.dt, "skin": self.skin}
 
-    # ---- callbacks --------------------------------------------------------------------
-    def add_callback(self, function: Callable[["Simulation"], Any], every: int = 1) -> None:
-        """Call ``function(sim)`` after every ``every``-th step (by ``step_count``).
+    # ---- writers ----------------------------------------------------------------------
+    def add_writer(self, writer: Callable[["Simulation"], Any],
+                   trigger: Trigger | int = 1) -> Callable[["Simulation"], Any]:
+        """Run ``writer(sim)`` after every step at which ``trigger`` is active.
 
-        Use it for writers, logs or stopping criteria; the state read inside is
-        the state after that step.
+        Parameters
+        ----------
+        writer : callable
+            :class:`grainsim.VTKWriter`, :class:`grainsim.LogWriter`,
+            :class:`grainsim.CheckpointWriter` or any ``f(sim)``.  The state it
+            reads is the state after that step.
+        trigger : Trigger or int
+            When it runs: a :class:`grainsim.Periodic` (or any
+            :class:`grainsim.triggers.Trigger`); an int ``k`` means
+            ``Periodic(k)``.
+
+        Returns
+        -------
+        The writer (so ``log = sim.add_writer(LogWriter(...), ...)`` works).
+
+        Writers run in the order they were added.  One that raises stops
+        :meth:`run` with a :class:`WriterError` chaining its exception; the
+        simulation keeps the state of the step just completed.
         """
-        if not callable(function):
-            raise ValueError(f"callback must be callable, got {function!r}")
-        if not (isinstance(every, (int, np.integer)) and every >= 1):
-            raise ValueError(f"every must be an integer >= 1, got {every!r}")
-        self._callbacks.append(_Callback(function, int(every)))
+        if not callable(writer):
+            raise ValueError(f"writer must be callable, got {writer!r}")
+        if isinstance(trigger, (int, np.integer)) and not isinstance(trigger, bool):
+            trigger = Periodic(int(trigger))
+        if not isinstance(trigger, Trigger):
+            raise ValueError(f"trigger must be a grainsim Trigger (e.g. grainsim.Periodic(100)) "
+                             f"or an integer period, got {trigger!r}")
+        self._writers.append(WriterEntry(writer, trigger))
+        return writer
+
+    def remove_writer(self, writer: Callable[["Simulation"], Any]) -> None:
+        """Detach ``writer`` (every entry of it).
+
+        Raises
+        ------
+        ValueError
+            When it is not attached.
+        """
+        kept = [entry for entry in self._writers if entry.writer is not writer]
+        if len(kept) == len(self._writers):
+            raise ValueError(f"{writer!r} is not attached to this simulation")
+        self._writers = kept
+
+    @property
+    def writers(self) -> tuple[WriterEntry, ...]:
+        """The attached writers with their triggers, in the order they run."""
+        return tuple(self._writers)
+
+    def fire_writers(self, force: bool = False) -> None:
+        """Run the writers whose trigger is active at the current step (all if ``force``).
+
+        :meth:`run` calls this after every step.  Call it yourself for outputs
+        at the start of a run (step 0) or at its end; with ``force``, a writer
+        that already ran at this step is not run twice.
+
+        Raises
+        ------
+        WriterError
+            When a writer raises (its exception chained).
+        """
+        step = self.step_count
+        t0 = time.perf_counter()
+        try:
+            for entry in self._writers:
+                if entry.last_step == step or not (force or entry.trigger.active(step)):
+                    continue
+                entry.last_step = step
+                try:
+                    entry.writer(self)
+                except Exception as error:
+                    raise WriterError(f"writer {entry.writer!r} raised at step {step}: "
+                                      f"{error}; the simulation keeps the state of step "
+                                      f"{step}", step, entry.writer) from error
+        finally:
+            self.timings["writers"] += time.perf_counter() - t0
 
     # ---- the loop ---------------------------------------------------------------------
     def run(self, steps: int) -> "Simulation":
-        """Advance ``steps`` time steps; returns ``self``.
+        """Advance ``steps`` time steps, running the writers after each; returns ``self``.
 
         Raises
         ------
         SimulationError
             When a step produces a non-finite state or an overlap beyond
             ``max_overlap``; the state before that step is kept.
+        WriterError
+            When a writer raises; the state of the step it ran after is kept.
         """
-        if not (isinstance(steps, (int, np.integer)) and steps >= 0):
+        if isinstance(steps, bool) or not (isinstance(steps, (int, np.integer)) and steps >= 0):
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
-        previous = numba.get_num_threads()
-        threads = self.threads
-        if threads is None:
-            threads = 1 if self.n < SERIAL_BELOW else previous
-        numba.set_num_threads(threads)
-        try:
+        count = self.threads
+        if count is None and self.n < SERIAL_BELOW:
+            count = 1
+        with thread_count(count):
             self._setup()
-            timings = self.timings
+            writers = self._writers
             for _ in range(int(steps)):
                 self._step()
-                if self._callbacks:
-                    t0 = time.perf_counter()
-                    for cb in self._callbacks:
-                        if self.step_count % cb.every == 0:
-                            cb.function(self)
-                    timings["callbacks"] += time.perf_counter() - t0
-        finally:
-            numba.set_num_threads(previous)
+                if writers:
+                    self.fire_writers()
         return self
 
     def _build(self, positions: np.ndarray, active: np.ndarray, ids: np.ndarray,
@@ -644,7 +1181,8 @@ class Simulation:
             return
         self._pairs = self._build(self._x, self._active, self._ids, self._radii, None)
         self.rebuilds += 1
-        wall_out, flag_out = self._spare[6], self._spare[7]
+        spare = self._spare
+        wall_out, flag_out = spare.wall_springs, spare.wall_flag
         history_out = self._history_out(len(self._pairs))
         bad = self._forces(self._x, self._v, self._w, self._active, self._ids, self._radii,
                            self._mass, self._inv_mass, self._inv_inertia, self._types,
@@ -656,14 +1194,18 @@ class Simulation:
             raise SimulationError(f"the initial state is not sound at particle {bad}",
                                   0, bad)
         self._commit_history(self._pairs, history_out)
-        self._spare[6], self._spare[7] = self._wall_buf, self._wall_flag
+        spare.wall_springs, spare.wall_flag = self._wall_buf, self._wall_flag
         self._wall_buf, self._wall_flag = wall_out, flag_out
         self._ready = True
 
     def _step(self) -> None:
         timings = self.timings
         t0 = time.perf_counter()
-        x2, v2, w2, f2, t2, active2, wall_out, flag_out, vh, wh = self._spare
+        spare = self._spare
+        x2, v2, w2, f2, t2 = (spare.positions, spare.velocities, spare.omegas, spare.forces,
+                              spare.torques)
+        active2, wall_out, flag_out = spare.active, spare.wall_springs, spare.wall_flag
+        vh, wh = spare.half_velocities, spare.half_omegas
         moved, left = kick_drift(self._x, self._v, self._w, self._f, self._t, self._inv_mass,
                                  self._inv_inertia, self._active, self.dt, self.box.lo,
                                  self.box.hi, self._open, self._pairs.reference, x2, vh, wh,
@@ -696,11 +1238,10 @@ class Simulation:
             raise self._failure(bad, x2, v2, w2, ids, active2)
 
         # ---- commit ----------------------------------------------------------------
-        spare = [self._x, self._v, self._w, self._f, self._t, self._active, self._wall_buf,
-                 self._wall_flag, self._spare[8], self._spare[9]]
+        self._spare = _StepBuffers(self._x, self._v, self._w, self._f, self._t, self._active,
+                                   self._wall_buf, self._wall_flag, vh, wh)
         self._x, self._v, self._w, self._f, self._t = x2, v2, w2, f2, t2
         self._active, self._wall_buf, self._wall_flag = active2, wall_out, flag_out
-        self._spare = spare
         if reordered:
             self._ids, self._radii, self._mass, self._types = ids, radii, mass, types
             self._inv_mass, self._inv_inertia = inv_mass, inv_inertia

@@ -146,7 +146,7 @@ def test_loaded_particle_file_runs_like_python_arrays(tmp_path, suffix):
         walls=("x-", "x+", "y-", "y+", "z-"), material=material, model="hertz",
         grid="center", skin=0.2e-3, dt=1e-5, gravity=(0.0, 0.0, -9.81))
     touched = []
-    in_python.add_callback(lambda sim: touched.append(len(sim.contacts()[0])), every=10)
+    in_python.add_writer(lambda sim: touched.append(len(sim.contacts()[0])), grainsim.Periodic(10))
     from_file.run(200)
     in_python.run(200)
     assert from_file.step_count == in_python.step_count == 200

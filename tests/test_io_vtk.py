@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from grainsim.io import parse_scene, run_scene, save_particles
-from grainsim.io.probes import contact_forces, wall_probe
 
 vtk = pytest.importorskip("vtk")
 from vtk.util.numpy_support import vtk_to_numpy  # noqa: E402
@@ -111,7 +110,7 @@ def test_particle_vtu_has_the_expected_arrays_and_values(bed_run):
     counts = np.bincount(pairs.ravel(), minlength=sim.n)
     np.testing.assert_array_equal(data["contact_count"], counts)
     assert data["wall_contact_count"].max() >= 1
-    np.testing.assert_array_equal(data["wall_contact_count"], wall_probe(sim).contact_counts)
+    np.testing.assert_array_equal(data["wall_contact_count"], sim.wall_forces().particle_contacts)
     assert np.abs(data["angular_velocity"]).max() > 0
 
 
@@ -127,7 +126,7 @@ def test_contact_network_vtu(bed_run):
     np.testing.assert_array_equal(point_data["id"][ends], pairs)
     np.testing.assert_array_equal(cells["id_first"], pairs[:, 0])
     np.testing.assert_array_equal(cells["id_second"], pairs[:, 1])
-    expected = contact_forces(sim)
+    expected = sim.contact_forces()
     np.testing.assert_array_equal(cells["normal_force"], expected.normal)
     np.testing.assert_array_equal(cells["tangential_force"], expected.tangential)
     # Physics: the normal force lies along the centre line and pushes the pair apart;
@@ -173,7 +172,7 @@ def test_log_rows_match_the_simulation(bed_run):
     assert int(last["contacts"]) == len(pairs)
     assert float(last["coordination"]) == pytest.approx(2 * len(pairs) / sim.n)
     assert float(last["time"]) == sim.time
-    walls = wall_probe(sim).forces
+    walls = sim.wall_forces().by_wall()
     for wall, force in walls.items():
         assert [float(last[f"force_{wall}_{a}"]) for a in "xyz"] == force.tolist()
     assert float(last["force_z-_z"]) < 0  # the bed pushes the floor down

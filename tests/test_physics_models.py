@@ -65,7 +65,7 @@ def head_on(model: str, e: float, wall: bool, steps_per_contact: int = 2000):
         else:
             in_contact.append(np.linalg.norm(p[1] - p[0]) < 2 * RADIUS)
 
-    sim.add_callback(touching)
+    sim.add_writer(touching, grainsim.Periodic(1))
     sim.run(int(2.5 * steps_per_contact) + 200)
     assert not in_contact[-1], "contact not over"
     steps_in_contact = int(np.count_nonzero(in_contact))

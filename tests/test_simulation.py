@@ -132,9 +132,9 @@ def test_energy_conserved_in_an_elastic_frictionless_gas():
         collisions[0] += len(now - last[0])
         last[0] = now
 
-    sim.add_callback(count, every=1)
+    sim.add_writer(count, grainsim.Periodic(1))
     totals = []
-    sim.add_callback(lambda s: totals.append(s.energy()["total"]), every=500)
+    sim.add_writer(lambda s: totals.append(s.energy()["total"]), grainsim.Periodic(500))
     sim.run(10_000)
     assert 2 * collisions[0] / n >= 10, collisions[0]
     drift = np.abs(np.array(totals) - e0["total"]).max() / e0["total"]
@@ -191,7 +191,7 @@ def test_history_kept_while_touching_and_dropped_after():
     assert abs(history[0, 1]) > 0.0
     sim.run(4000)   # the elastic repulsion separates them
     assert len(sim.contacts()[0]) == 0
-    assert not sim._pairs.history.any()
+    assert not sim.state_dict()["pair_springs"].any()
 
 
 def test_too_large_time_step_stops_with_the_state_before():

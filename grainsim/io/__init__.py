@@ -2,20 +2,24 @@
 
 - :mod:`~grainsim.io.scene` — TOML scene files: schema, validation, :func:`load_scene`
 - :mod:`~grainsim.io.particles_file` — particles from CSV or NPZ
-- :mod:`~grainsim.io.vtk` — VTK XML (``.vtu``) files and ``.pvd`` series via meshio
-- :mod:`~grainsim.io.probes` — contact and wall forces for the writers
-- :mod:`~grainsim.io.log` — the CSV log and the per-phase timing summary
-- :mod:`~grainsim.io.checkpoint` — bit-exact checkpoints
+- :mod:`~grainsim.io.vtk` — :class:`VTKWriter`: ``.vtu`` files and ``.pvd`` series via meshio
+- :mod:`~grainsim.io.log` — :class:`LogWriter`: the CSV log; the per-phase timing summary
+- :mod:`~grainsim.io.checkpoint` — bit-exact checkpoints, :class:`CheckpointWriter`
+- :mod:`~grainsim.io.files` — atomic file replacement
 - :mod:`~grainsim.io.runner` — the run loop behind ``grainsim run``
 - :mod:`~grainsim.io.demo` — the built-in demo behind ``grainsim demo``
 """
 
-from .checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from .checkpoint import (Checkpoint, CheckpointWriter, load_checkpoint, read_checkpoint,
+                         save_checkpoint)
 from .errors import SceneError
 from .particles_file import ParticleData, load_particles, save_particles
+from .log import LogWriter
 from .runner import RunResult, Runner, resume_run, run_scene
 from .scene import Scene, load_scene, parse_scene, read_scene
+from .vtk import VTKWriter
 
-__all__ = ["Checkpoint", "ParticleData", "RunResult", "Runner", "Scene", "SceneError",
+__all__ = ["Checkpoint", "CheckpointWriter", "LogWriter", "VTKWriter", "read_checkpoint",
+           "ParticleData", "RunResult", "Runner", "Scene", "SceneError",
            "load_checkpoint", "load_particles", "load_scene", "parse_scene", "read_scene",
            "resume_run", "run_scene", "save_checkpoint", "save_particles"]

@@ -1,6 +1,6 @@
-"""The CSV run log and the LIGGGHTS-style per-phase timing summary.
+"""The CSV run log (:class:`LogWriter`) and the LIGGGHTS-style per-phase timing summary.
 
-Log columns (one row per log interval, SI units):
+Log columns (one row each time the writer runs, SI units):
 
 - ``step``, ``time`` (s);
 - ``kinetic``, ``rotational``, ``potential``, ``elastic``, ``total_energy`` (J),
@@ -9,10 +9,10 @@ Log columns (one row per log interval, SI units):
   active``), ``active`` (particles still in), ``left`` (particles gone through
   open faces), ``rebuilds`` (pair-list builds so far);
 - ``force_<wall>_x``, ``_y``, ``_z`` (N) for each wall: the force the particles
-  exert on it (:func:`grainsim.io.probes.wall_probe`);
-- ``seconds_<phase>`` for each engine phase and ``seconds_output`` (this
-  package's writers): cumulative seconds since the run started (across
-  resumes), and ``wall_seconds`` of this process.
+  exert on it (:meth:`grainsim.Simulation.wall_forces`);
+- ``seconds_<phase>`` for each engine phase of :data:`grainsim.simulation.PHASES`
+  (``writers`` included): cumulative seconds of the simulation (across
+  resumes), and ``wall_seconds`` since the writer was opened in this process.
 
 Every row is flushed as it is written, so an interrupted run leaves a log
 that ends with a complete row.
@@ -22,20 +22,41 @@ from __future__ import annotations
 
 import io
 import math
+import time
 from pathlib import Path
-from typing import Any, Sequence, TextIO
+from typing import Any, Sequence
 
-__all__ = ["RunLog", "log_columns", "timing_summary"]
+from ..simulation import PHASES, Simulation
+
+__all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
 
-def log_columns(walls: Sequence[str], phases: Sequence[str]) -> list[str]:
+def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES) -> list[str]:
     """Column names of the log for these walls and engine phases."""
     columns = ["step", "time", "kinetic", "rotational", "potential", "elastic", "total_energy",
                "contacts", "coordination", "active", "left", "rebuilds"]
     for wall in walls:
         columns += [f"force_{wall}_{axis}" for axis in "xyz"]
-    columns += [f"seconds_{phase}" for phase in phases] + ["seconds_output", "wall_seconds"]
+    columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
     return columns
+
+
+def log_row(sim: Simulation) -> dict[str, Any]:
+    """The log's values at the current state of ``sim`` (all columns but ``wall_seconds``)."""
+    energy = sim.energy()
+    pairs = sim.contacts()[0]
+    row: dict[str, Any] = {
+        "step": sim.step_count, "time": sim.time, "kinetic": energy["kinetic"],
+        "rotational": energy["rotational"], "potential": energy["potential"],
+        "elastic": energy["elastic"], "total_energy": energy["total"],
+        "contacts": len(pairs), "coordination": sim.coordination_number(),
+        "active": sim.n_active, "left": sim.left, "rebuilds": sim.rebuilds}
+    for wall, force in sim.wall_forces().by_wall().items():
+        for axis, value in zip("xyz", force):
+            row[f"force_{wall}_{axis}"] = float(value)
+    for phase in PHASES:
+        row[f"seconds_{phase}"] = float(sim.timings.get(phase, 0.0))
+    return row
 
 
 def _format(value: Any) -> str:
@@ -44,58 +65,75 @@ def _format(value: Any) -> str:
     return str(value)
 
 
-class RunLog:
-    """Appends rows to a CSV log, flushing each.
+class LogWriter:
+    """A writer that appends one CSV row of :func:`log_row` each time it runs.
+
+    Use it with :meth:`grainsim.Simulation.add_writer`::
+
+        sim.add_writer(grainsim.LogWriter("out/log.csv"), grainsim.Periodic(200))
 
     Parameters
     ----------
-    path : Path
-        The log file; rewritten from ``existing`` (or a header) on open.
-    columns : list of str
-        From :func:`log_columns`.
+    path : str or Path
+        The log file.  It is (re)written, header first, when the writer opens:
+        at its first row, or at :meth:`open`.
     existing : str, optional
         Log text to start from (a checkpoint's log, when resuming); it must
         begin with the same header.
+
+    Attributes
+    ----------
+    text : str
+        Everything written so far, header included.
     """
 
-    def __init__(self, path: Path, columns: list[str], existing: str | None = None) -> None:
+    def __init__(self, path: str | Path, *, existing: str | None = None) -> None:
         self.path = Path(path)
-        self.columns = list(columns)
+        self.existing = existing
+        self.columns: list[str] | None = None
+        self._text = io.StringIO()
+        self._opened_at = time.perf_counter()
+
+    def open(self, sim: Simulation) -> None:
+        """Write the header (or the existing text) now, with the columns of ``sim``'s walls.
+
+        Raises
+        ------
+        ValueError
+            When the existing text has other columns than this simulation's log.
+        """
+        self.columns = log_columns(sim.box.walls)
         header = ",".join(self.columns) + "\n"
-        if existing is not None and not existing.startswith(header):
-            raise ValueError(f"{path}: the log to resume has other columns than this run")
+        if self.existing is not None and not self.existing.startswith(header):
+            raise ValueError(f"{self.path}: the log to resume has other columns than this run")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._text = io.StringIO()
-        self._text.write(existing if existing is not None else header)
-        self._handle: TextIO | None = open(self.path, "w", encoding="utf-8", newline="")
-        self._handle.write(self._text.getvalue())
-        self._handle.flush()
+        self._text.write(self.existing if self.existing is not None else header)
+        with open(self.path, "w", encoding="utf-8", newline="") as handle:
+            handle.write(self._text.getvalue())
+        self._opened_at = time.perf_counter()
 
-    def write(self, row: dict[str, Any]) -> None:
-        """Append one row (a value for every column) and flush."""
-        missing = [c for c in self.columns if c not in row]
-        if missing:
-            raise KeyError(f"log row lacks columns {missing}")
+    def __call__(self, sim: Simulation) -> None:
+        if self.columns is None:
+            self.open(sim)
+        row = log_row(sim)
+        row["wall_seconds"] = time.perf_counter() - self._opened_at
         line = ",".join(_format(row[c]) for c in self.columns) + "\n"
         self._text.write(line)
-        if self._handle is not None:
-            self._handle.write(line)
-            self._handle.flush()
+        with open(self.path, "a", encoding="utf-8", newline="") as handle:
+            handle.write(line)
 
     @property
     def text(self) -> str:
         """Everything written so far, header included."""
         return self._text.getvalue()
 
-    def close(self) -> None:
-        if self._handle is not None:
-            self._handle.close()
-            self._handle = None
+    def __repr__(self) -> str:
+        return f"LogWriter({str(self.path)!r})"
 
 
 def timing_summary(*, loop_seconds: float, steps: int, particles: int, threads: int,
-                   phase_seconds: dict[str, float], output_seconds: float,
-                   counters: dict[str, Any]) -> str:
+                   phase_seconds: dict[str, float], counters: dict[str, Any]) -> str:
     """The per-phase timing table printed at the end of a run (after LIGGGHTS').
 
     Parameters
@@ -109,9 +147,8 @@ def timing_summary(*, loop_seconds: float, steps: int, particles: int, threads: 
     threads : int
         Numba threads.
     phase_seconds : dict
-        Engine phase -> seconds spent in this process.
-    output_seconds : float
-        Seconds spent writing outputs and checkpoints.
+        Engine phase -> seconds spent in this process (``writers``: outputs and
+        checkpoints).
     counters : dict
         Extra lines, ``name -> value`` (rebuilds, contacts, ...).
     """
@@ -124,7 +161,6 @@ def timing_summary(*, loop_seconds: float, steps: int, particles: int, threads: 
         lines.append("")
     rows = [(name.replace("_", " ").capitalize(), seconds)
             for name, seconds in phase_seconds.items()]
-    rows.append(("Output", output_seconds))
     other = loop_seconds - sum(seconds for _, seconds in rows)
     rows.append(("Other", max(other, 0.0)))
     width = max(len(name) for name, _ in rows)

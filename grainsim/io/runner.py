@@ -1,7 +1,12 @@
-"""Running a scene: the loop with outputs, checkpoints, a progress bar and clean interrupts.
+"""Running a scene: chunks of steps, clean interrupts and a progress bar around the writers.
 
 :func:`run_scene` is what ``grainsim run SCENE`` calls, :func:`resume_run`
-what ``grainsim run --resume CHECKPOINT`` calls.  In the output folder:
+what ``grainsim run --resume CHECKPOINT`` calls.  The outputs are ordinary
+writers attached to the simulation (:class:`~grainsim.VTKWriter`,
+:class:`~grainsim.LogWriter`, :class:`~grainsim.CheckpointWriter`, each with a
+:class:`~grainsim.Periodic` trigger from the scene's ``[output]`` tables); this
+module owns only what is its own: running in chunks, signals and the progress
+bar.  In the output folder:
 
 - ``scene.toml``: the scene as run, every default explicit;
 - ``particles_<step>.vtu``, ``particles.pvd`` (and ``contacts_*``) for ParaView;
@@ -33,11 +38,13 @@ import numba
 from tqdm import tqdm
 
 from ..simulation import PHASES, Simulation
-from .checkpoint import load_checkpoint, save_checkpoint
-from .log import RunLog, log_columns, timing_summary
-from .probes import contact_forces, coordination_number, wall_probe
+from ..threads import max_threads, threads as thread_count
+from ..triggers import Periodic
+from .checkpoint import CheckpointWriter, read_checkpoint
+from .log import LogWriter, timing_summary
+from .errors import SceneError
 from .scene import Scene, read_scene
-from .vtk import VTKSeries
+from .vtk import VTKWriter
 
 __all__ = ["Runner", "RunResult", "run_scene", "resume_run", "CHECKPOINT_NAME", "LOG_NAME"]
 
@@ -79,7 +86,7 @@ class RunResult:
 
 
 class Runner:
-    """Runs a scene's simulation to its end with outputs and checkpoints.
+    """Runs a scene's simulation to its end with its writers, in interruptible chunks.
 
     Parameters
     ----------
@@ -113,72 +120,46 @@ class Runner:
         self.vtk_every = scene.every("vtk", dt)
         self.log_every = scene.every("log", dt)
         if checkpoint_every is not None:
-            if not (isinstance(checkpoint_every, int) and checkpoint_every >= 0):
+            if isinstance(checkpoint_every, bool) or not (isinstance(checkpoint_every, int)
+                                                          and checkpoint_every >= 0):
                 raise ValueError(f"checkpoint_every must be an integer >= 0, got "
                                  f"{checkpoint_every!r}")
             self.checkpoint_every = checkpoint_every
         else:
             self.checkpoint_every = scene.every("checkpoint", dt)
         self.resume_state = resume_state or {}
-        self.output_seconds = float(self.resume_state.get("output_seconds", 0.0))
         self.checkpoint_path = self.directory / CHECKPOINT_NAME
-        self.last_checkpoint: Path | None = None
-        self.last_checkpoint_step: int | None = None
         self._interrupted = False
         digits = max(6, len(str(self.total_steps)))
-        self.vtk = None
+        self.vtk: VTKWriter | None = None
         if self.vtk_every:
             entries = [(float(t), int(s)) for t, s in self.resume_state.get("vtk_entries", [])]
-            self.vtk = VTKSeries(self.directory, contacts=scene.config["output"]["vtk"]
+            self.vtk = VTKWriter(self.directory, contacts=scene.config["output"]["vtk"]
                                  ["contacts"], step_digits=digits, entries=entries)
-        self.log: RunLog | None = None
+        self.log: LogWriter | None = None
+        self.checkpoint = CheckpointWriter(self.checkpoint_path, scene=scene,
+                                           runner_state=self._runner_state)
 
-    # ---- outputs ---------------------------------------------------------------------
+    @property
+    def last_checkpoint(self) -> Path | None:
+        """The last checkpoint this runner wrote."""
+        return self.checkpoint.last_path
+
     def _runner_state(self) -> dict[str, Any]:
         return {"directory": str(self.directory),
                 "vtk_entries": [[t, s] for t, s in (self.vtk.entries if self.vtk else [])],
                 "log": self.log.text if self.log is not None else None,
-                "output_seconds": self.output_seconds,
                 "checkpoint_every": self.checkpoint_every}
 
-    def _write_outputs(self, force: bool = False) -> None:
-        sim = self.sim
-        step = sim.step_count
-        want_vtk = self.vtk is not None and (force or step % self.vtk_every == 0)
-        want_log = self.log is not None and (force or step % self.log_every == 0)
-        if not (want_vtk or want_log):
-            return
-        t0 = time.perf_counter()
-        forces = contact_forces(sim) if (want_vtk and self.vtk.contacts) else None
-        pairs = forces.pairs if forces is not None else sim.contacts()[0]
-        walls = wall_probe(sim)
-        if want_vtk:
-            self.vtk.write(sim, forces, walls.contact_counts)
-        if want_log:
-            energy = sim.energy()
-            n_active = sim.n_active
-            row: dict[str, Any] = {
-                "step": step, "time": sim.time, "kinetic": energy["kinetic"],
-                "rotational": energy["rotational"], "potential": energy["potential"],
-                "elastic": energy["elastic"], "total_energy": energy["total"],
-                "contacts": len(pairs), "coordination": coordination_number(pairs, n_active),
-                "active": n_active, "left": sim.left, "rebuilds": sim.rebuilds}
-            for wall, force in walls.forces.items():
-                for axis, value in zip("xyz", force):
-                    row[f"force_{wall}_{axis}"] = float(value)
-            for phase in PHASES:
-                row[f"seconds_{phase}"] = float(sim.timings.get(phase, 0.0))
-            row["seconds_output"] = self.output_seconds
-            row["wall_seconds"] = time.perf_counter() - self._wall_start
-            self.log.write(row)
-        self.output_seconds += time.perf_counter() - t0
-
-    def _checkpoint(self) -> None:
-        t0 = time.perf_counter()
-        self.last_checkpoint = save_checkpoint(self.checkpoint_path, self.scene, self.sim,
-                                               self._runner_state())
-        self.last_checkpoint_step = self.sim.step_count
-        self.output_seconds += time.perf_counter() - t0
+    def _writers(self) -> list[tuple[Any, Periodic]]:
+        """This run's writers and triggers, in the order they run at a step."""
+        writers: list[tuple[Any, Periodic]] = []
+        if self.vtk is not None:
+            writers.append((self.vtk, Periodic(self.vtk_every)))
+        writers.append((self.log, Periodic(self.log_every)))
+        if self.checkpoint_every:
+            writers.append((self.checkpoint, Periodic(self.checkpoint_every)))
+        return writers
 
     # ---- signals ---------------------------------------------------------------------
     def _on_signal(self, signum: int, frame: Any) -> None:
@@ -195,13 +176,6 @@ class Runner:
         return previous
 
     # ---- the loop --------------------------------------------------------------------
-    def _next_stop(self, step: int, target: int, chunk: int) -> int:
-        stop = min(target, step + chunk)
-        for every in (self.vtk_every, self.log_every, self.checkpoint_every):
-            if every:
-                stop = min(stop, (step // every + 1) * every)
-        return stop
-
     def run(self, stop_at: int | None = None) -> RunResult:
         """Run to the scene's last step (or to ``stop_at``, as if interrupted there).
 
@@ -209,20 +183,23 @@ class Runner:
         ------
         grainsim.SimulationError
             When a step fails; outputs so far and the last checkpoint remain.
+        grainsim.WriterError
+            When an output fails; likewise.
         """
         sim = self.sim
-        self._wall_start = time.perf_counter()
         self.directory.mkdir(parents=True, exist_ok=True)
         (self.directory / SCENE_NAME).write_text(self.scene.to_toml(), encoding="utf-8")
         start_step = sim.step_count
         target = self.total_steps if stop_at is None else min(stop_at, self.total_steps)
-        self.log = RunLog(self.directory / LOG_NAME,
-                          log_columns(sim.box.walls, PHASES),
-                          self.resume_state.get("log") if start_step > 0 else None)
+        self.log = LogWriter(self.directory / LOG_NAME,
+                             existing=self.resume_state.get("log") if start_step > 0 else None)
+        self.log.open(sim)
         if self.vtk is not None:
             self.vtk.entries = [e for e in self.vtk.entries if e[1] <= start_step]
+        writers = self._writers()
+        for writer, trigger in writers:
+            sim.add_writer(writer, trigger)
         phase_start = dict(sim.timings)
-        output_start = self.output_seconds
         previous = self._install_handlers()
         bar = tqdm(total=self.total_steps, initial=start_step, unit="step", desc="grainsim",
                    disable=self.quiet, file=self.stream or sys.stderr, dynamic_ncols=True,
@@ -231,13 +208,11 @@ class Runner:
         loop_start = time.perf_counter()
         try:
             if start_step == 0:
-                self._write_outputs(force=True)
-                if self.checkpoint_every:
-                    self._checkpoint()
+                sim.fire_writers(force=True)
             chunk = 1
             while sim.step_count < target:
                 step = sim.step_count
-                stop = self._next_stop(step, target, chunk)
+                stop = min(target, step + chunk)
                 t0 = time.perf_counter()
                 sim.run(stop - step)
                 elapsed = time.perf_counter() - t0
@@ -245,29 +220,28 @@ class Runner:
                 rate = (stop - step) / max(elapsed, 1e-9)
                 chunk = max(1, min(int(rate * _CHUNK_SECONDS), 2 * chunk + 1))
                 bar.update(stop - step)
-                self._write_outputs(force=(sim.step_count == self.total_steps))
-                if self.checkpoint_every and (sim.step_count % self.checkpoint_every == 0
-                                              or sim.step_count == self.total_steps):
-                    self._checkpoint()
                 if self._interrupted:
                     break
-            if sim.step_count < self.total_steps:
+            if sim.step_count == self.total_steps:
+                sim.fire_writers(force=True)  # the last step, for writers not run at it
+            else:
                 status = "interrupted"
-                if self.last_checkpoint_step != sim.step_count:
-                    self._checkpoint()
+                if self.checkpoint.last_step != sim.step_count:
+                    t0 = time.perf_counter()
+                    self.checkpoint(sim)
+                    sim.timings["writers"] += time.perf_counter() - t0
         finally:
             bar.close()
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
-            if self.log is not None:
-                self.log.close()
+            for writer, _ in writers:
+                sim.remove_writer(writer)
         loop_seconds = time.perf_counter() - loop_start
         steps_run = sim.step_count - start_step
         summary = timing_summary(
             loop_seconds=loop_seconds, steps=steps_run, particles=sim.n,
             threads=numba.get_num_threads(),
             phase_seconds={p: sim.timings.get(p, 0.0) - phase_start.get(p, 0.0) for p in PHASES},
-            output_seconds=self.output_seconds - output_start,
             counters=self._counters())
         (self.directory / SUMMARY_NAME).write_text(summary, encoding="utf-8")
         if not self.quiet:
@@ -282,14 +256,14 @@ class Runner:
                          f"time = {sim.time:g} s)",
                 "Pair list builds": sim.rebuilds, "Reorders": sim.reorders,
                 "Contacts": len(pairs),
-                "Coordination": f"{coordination_number(pairs, sim.n_active):.4g}",
+                "Coordination": f"{sim.coordination_number():.4g}",
                 "Particles left": sim.left}
 
 
-def _apply_threads(threads: int | None, scene: Scene) -> None:
+def _scene_threads(threads: int | None, scene: Scene) -> int | None:
+    """The thread count a run uses: the argument, else ``run.threads``; 0 or None: all."""
     threads = scene.config["run"]["threads"] if threads is None else threads
-    if threads:
-        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    return min(int(threads), max_threads()) if threads else None
 
 
 def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
@@ -328,12 +302,12 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
     """
     if not isinstance(scene, Scene):
         scene = read_scene(scene)
-    _apply_threads(threads, scene)
     sim = scene.build_simulation()
     out = Path(directory) if directory is not None else scene.output_directory
     runner = Runner(scene, sim, out, checkpoint_every=checkpoint_every, quiet=quiet,
                     stream=stream)
-    return runner.run(stop_at=stop_at)
+    with thread_count(_scene_threads(threads, scene)):
+        return runner.run(stop_at=stop_at)
 
 
 def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
@@ -346,8 +320,10 @@ def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
     uninterrupted run.  Parameters as :func:`run_scene`; ``directory`` defaults
     to the folder the checkpoint's run wrote to.
     """
-    loaded = load_checkpoint(checkpoint)
-    _apply_threads(threads, loaded.scene)
+    loaded = read_checkpoint(checkpoint)
+    if loaded.scene is None:
+        raise SceneError("this checkpoint holds no scene (saved from Python); continue it "
+                         "with grainsim.load_checkpoint", path=loaded.path)
     state = loaded.runner
     out = Path(directory) if directory is not None else Path(
         state.get("directory") or Path(checkpoint).resolve().parent)
@@ -355,5 +331,6 @@ def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
         checkpoint_every = int(state["checkpoint_every"])
     runner = Runner(loaded.scene, loaded.simulation, out, checkpoint_every=checkpoint_every,
                     quiet=quiet, stream=stream, resume_state=state)
-    return runner.run(stop_at=stop_at)
+    with thread_count(_scene_threads(threads, loaded.scene)):
+        return runner.run(stop_at=stop_at)
 

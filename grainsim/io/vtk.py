@@ -12,7 +12,8 @@ Per output step the writer produces
   ``id_first``, ``id_second``;
 
 and keeps ``particles.pvd`` (and ``contacts.pvd``), ParaView's time-series
-index, up to date.  The ``.vtu`` files are written by :mod:`meshio` (binary,
+index, up to date.  :class:`VTKWriter` is a writer for
+:meth:`grainsim.Simulation.add_writer`.  The ``.vtu`` files are written by :mod:`meshio` (binary,
 zlib-compressed); the ``.pvd`` index, a list of file names and times, is
 written with :mod:`xml.etree.ElementTree` since meshio has no writer for it.
 Every file is written to a temporary name and renamed into place, so a crash
@@ -21,23 +22,22 @@ never leaves a half-written file behind.
 
 from __future__ import annotations
 
-import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import meshio
 import numpy as np
 
+from ..observables import ContactForces
 from ..simulation import Simulation
-from .probes import ContactForces, contact_forces, wall_contact_counts
+from .files import atomic_path
 
-__all__ = ["VTKSeries", "particle_mesh", "contact_mesh", "write_pvd"]
+__all__ = ["VTKWriter", "particle_mesh", "contact_mesh", "write_pvd"]
 
 
 def _atomic_write_mesh(path: Path, mesh: meshio.Mesh) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    meshio.write(tmp, mesh, file_format="vtu", binary=True, compression="zlib")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu", binary=True, compression="zlib")
 
 
 def particle_mesh(sim: Simulation, pairs: np.ndarray | None = None,
@@ -51,13 +51,14 @@ def particle_mesh(sim: Simulation, pairs: np.ndarray | None = None,
         Touching pairs (stable ids), as :meth:`Simulation.contacts` gives;
         computed when not given.
     wall_counts : (N,) int, optional
-        Walls each particle touches (:func:`grainsim.io.probes.wall_probe`);
-        computed when not given.
+        Walls each particle touches
+        (:attr:`grainsim.observables.WallForces.particle_contacts`); computed
+        when not given.
     """
     if pairs is None:
         pairs = sim.contacts()[0]
     if wall_counts is None:
-        wall_counts = wall_contact_counts(sim)
+        wall_counts = sim.wall_forces().particle_contacts
     active = np.flatnonzero(sim.active)
     counts = np.bincount(pairs.ravel(), minlength=sim.n).astype(np.int32)
     points = sim.positions[active]
@@ -81,10 +82,10 @@ def contact_mesh(sim: Simulation, forces: ContactForces | None = None) -> meshio
     ----------
     sim : Simulation
     forces : ContactForces, optional
-        From :func:`grainsim.io.probes.contact_forces`; computed when not given.
+        From :meth:`grainsim.Simulation.contact_forces`; computed when not given.
     """
     if forces is None:
-        forces = contact_forces(sim)
+        forces = sim.contact_forces()
     active = np.flatnonzero(sim.active)
     index_of = np.full(sim.n, -1, np.int64)
     index_of[active] = np.arange(len(active))
@@ -105,13 +106,16 @@ def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
         ET.SubElement(collection, "DataSet", timestep=repr(float(time)), group="", part="0",
                       file=name)
     ET.indent(root)
-    tmp = path.with_name(f".{path.name}.tmp")
-    ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        ET.ElementTree(root).write(tmp, encoding="utf-8", xml_declaration=True)
 
 
-class VTKSeries:
-    """Writes particle (and contact network) ``.vtu`` files and their ``.pvd`` indices.
+class VTKWriter:
+    """A writer of particle (and contact network) ``.vtu`` files and their ``.pvd`` indices.
+
+    Use it with :meth:`grainsim.Simulation.add_writer`::
+
+        sim.add_writer(grainsim.VTKWriter("out", contacts=True), grainsim.Periodic(500))
 
     Parameters
     ----------
@@ -125,7 +129,7 @@ class VTKSeries:
         Outputs already written (when resuming): kept in the index.
     """
 
-    def __init__(self, directory: Path, *, contacts: bool = False, step_digits: int = 8,
+    def __init__(self, directory: str | Path, *, contacts: bool = False, step_digits: int = 8,
                  entries: list[tuple[float, int]] | None = None) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -137,17 +141,16 @@ class VTKSeries:
         """``<kind>_<step>.vtu`` (kind: ``"particles"`` or ``"contacts"``)."""
         return f"{kind}_{step:0{self.step_digits}d}.vtu"
 
-    def write(self, sim: Simulation, forces: ContactForces | None = None,
-              wall_counts: np.ndarray | None = None) -> list[Path]:
-        """Write the current state of ``sim``; returns the files written.
+    def __call__(self, sim: Simulation) -> list[Path]:
+        """Write the current state of ``sim``; returns the files written."""
+        return self.write(sim)
 
-        ``forces`` and ``wall_counts`` (from :mod:`grainsim.io.probes`) are
-        computed when not given.
-        """
+    def write(self, sim: Simulation) -> list[Path]:
+        """Write the current state of ``sim``; returns the files written."""
         step = sim.step_count
-        if forces is None and self.contacts:
-            forces = contact_forces(sim)
+        forces = sim.contact_forces() if self.contacts else None
         pairs = forces.pairs if forces is not None else None
+        wall_counts = sim.wall_forces().particle_contacts
         written = [self.directory / self.file_name("particles", step)]
         _atomic_write_mesh(written[0], particle_mesh(sim, pairs, wall_counts))
         if self.contacts:
@@ -163,3 +166,6 @@ class VTKSeries:
         for kind in kinds:
             write_pvd(self.directory / f"{kind}.pvd",
                       [(time, self.file_name(kind, step)) for time, step in self.entries])
+
+    def __repr__(self) -> str:
+        return f"VTKWriter({str(self.directory)!r}, contacts={self.contacts})"
