@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from .layout import GridLayout, make_layout
+# cell_coordinate and cell_keys live in layout (the one home of the key formula);
+# they stay importable from here.
+from .layout import GridLayout, cell_coordinate, cell_keys, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
 from .validation import (bounding_box, validate_cell_size, validate_margin,
@@ -42,26 +44,6 @@ from .validation import (bounding_box, validate_cell_size, validate_margin,
 #: Particles per parallel work chunk of the search (fixed, so results do not
 #: depend on the thread count).
 CHUNK = 2048
-
-
-@njit(cache=True, inline="always")
-def cell_coordinate(x, origin, cell_size, cells):
-    """Cell index of coordinate ``x`` along one axis, clipped to ``[0, cells)``.
-
-    The one formula used both to sort particles into cells and to find their
-    cell again during the search, so both always agree to the bit.
-    """
-    return min(max(int(np.floor((x - origin) / cell_size)), 0), cells - 1)
-
-
-@njit(cache=True, parallel=True)
-def cell_keys(positions, origin, cell_size, nx, ny, nz, keys):
-    """Key ``(iz * ny + iy) * nx + ix`` of the cell holding each centre."""
-    for i in prange(positions.shape[0]):
-        ix = cell_coordinate(positions[i, 0], origin[0], cell_size, nx)
-        iy = cell_coordinate(positions[i, 1], origin[1], cell_size, ny)
-        iz = cell_coordinate(positions[i, 2], origin[2], cell_size, nz)
-        keys[i] = (iz * ny + iy) * nx + ix
 
 
 @njit(cache=True, parallel=True)
@@ -318,11 +300,7 @@ class CenterGrid:
 
     def cell_particles(self, cell: tuple[int, int, int]) -> np.ndarray:
         """Indices of the particles whose centre lies in cell ``(ix, iy, iz)``."""
-        nx, ny, nz = self.layout.shape
-        ix, iy, iz = (int(v) for v in cell)
-        if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
-            raise ValueError(f"cell {cell} is outside the grid of shape {self.layout.shape}")
-        key = (iz * ny + iy) * nx + ix
+        key = self.layout.key(cell)
         lo = int(np.searchsorted(self.sorted_keys, key, side="left"))
         hi = int(np.searchsorted(self.sorted_keys, key, side="right"))
         return self.order[lo:hi].copy()

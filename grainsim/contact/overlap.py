@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from .layout import GridLayout, make_layout
+from .layout import GridLayout, key_of_cell, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
 from .validation import (bounding_box, validate_cell_size, validate_margin,
@@ -237,12 +237,11 @@ def _count(positions, half_widths, origin, cell_size, slack, nx, ny, nz, ranges,
 @njit(cache=True, parallel=True)
 def _fill(ranges, offsets, nx, ny, keys, particle):
     """Fill pass: the key of every cell each particle overlaps, at its offset."""
-    nxy = nx * ny
     for i in prange(ranges.shape[0]):
         e = offsets[i]
         for iz in range(ranges[i, 2], ranges[i, 5] + 1):
             for iy in range(ranges[i, 1], ranges[i, 4] + 1):
-                base = iz * nxy + iy * nx
+                base = key_of_cell(0, iy, iz, nx, ny)  # key of the row's first cell
                 for ix in range(ranges[i, 0], ranges[i, 3] + 1):
                     keys[e] = base + ix
                     particle[e] = i
@@ -463,11 +462,7 @@ class OverlapGrid:
 
     def cell_particles(self, cell: tuple[int, int, int]) -> np.ndarray:
         """Indices of the particles whose box overlaps cell ``(ix, iy, iz)``."""
-        nx, ny, nz = self.layout.shape
-        ix, iy, iz = (int(v) for v in cell)
-        if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
-            raise ValueError(f"cell {cell} is outside the grid of shape {self.layout.shape}")
-        key = (iz * ny + iy) * nx + ix
+        key = self.layout.key(cell)
         k = int(np.searchsorted(self.cell_keys, key))
         if k == self.cell_keys.shape[0] or self.cell_keys[k] != key:
             return np.empty(0, dtype=np.int64)
