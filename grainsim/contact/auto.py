@@ -17,9 +17,9 @@ With ``s = 2 r + margin`` the contact size, ``V`` the extent of the centres and
     cells around each particle); ``5 N`` row lookups (binary searches when the
     grid is sparse).  Cost ``N particle_ns + 5 N row_ns + tests candidate_ns +
     C cell_ns`` (or ``N sparse_sort_ns`` instead of the cells when sparse).
-    This is :func:`~grainsim.contact.hierarchical.plan_levels` with one level.
+    This is :func:`~grainsim.contact.hierarchical_plan.plan_levels` with one level.
 ``hierarchical``
-    the level recipe of :mod:`~grainsim.contact.hierarchical`: entries ``N``;
+    the level recipe of :mod:`~grainsim.contact.hierarchical_plan`: entries ``N``;
     own-level tests ``sum_l 13.5 N_l (N_l / C_l)``; cross-level tests
     ``sum_{l<k} (N_k / C_k) sum_{i in l} (1 + (s_i + S_k) / c_k)^3``; row
     lookups and cells likewise; the cost of the best number of levels.
@@ -49,8 +49,8 @@ from typing import Any
 import numpy as np
 
 from .center import CenterGrid
-from .hierarchical import (COST_WEIGHTS, HierarchicalGrid, LevelPlan, _box_and_radius_range,
-                           plan_levels)
+from .hierarchical import HierarchicalGrid, box_and_radius_range
+from .hierarchical_plan import COST_WEIGHTS, LevelPlan, plan_levels
 from .overlap import OverlapGrid, best_cell_size, overlap_model, radius_classes
 from .overlap import cost_weights as overlap_cost_weights
 from .pairs import Contacts
@@ -122,7 +122,7 @@ def estimate_grid_costs(positions: np.ndarray, radii: np.ndarray, margin: float 
     plan : LevelPlan
         The hierarchical recipe's levels, reusable by :class:`HierarchicalGrid`.
     """
-    box, _, rmax = _box_and_radius_range(positions, radii)
+    box, _, rmax = box_and_radius_range(positions, radii)
     extent = box[1] - box[0]
     largest = 2.0 * float(rmax) + margin
     estimates: dict[str, dict[str, Any]] = {}
