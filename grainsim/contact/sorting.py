@@ -123,7 +123,8 @@ def count_runs(sorted_values):
     return runs
 
 
-def sort_by_key(keys: np.ndarray, nbuckets: int, dense: bool) -> tuple[np.ndarray, np.ndarray | None]:
+def sort_by_key(keys: np.ndarray, nbuckets: int,
+                dense: bool) -> tuple[np.ndarray, np.ndarray | None]:
     """Stable sort of ``keys``; with ``dense`` also the start of every bucket.
 
     Parameters
