@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from .center import CenterGrid
+from .grid import Grid
 from .hierarchical import HierarchicalGrid, box_and_radius_range
 from .hierarchical_plan import COST_WEIGHTS, LevelPlan, plan_levels
 from .overlap import OverlapGrid, best_cell_size, overlap_model, radius_classes
@@ -157,7 +158,7 @@ def choose_grid(estimates: dict[str, dict[str, Any]]) -> str:
     return best
 
 
-class AutoGrid:
+class AutoGrid(Grid):
     """The grid a cost model expects to be fastest for these particles.
 
     Parameters
@@ -192,6 +193,8 @@ class AutoGrid:
         cell_size = validate_cell_size(cell_size)
         t0 = time.perf_counter()
         n = positions.shape[0]
+        self.n = n
+        self.margin = margin
         if n == 0:
             self.estimates: dict[str, dict[str, Any]] = {}
             self.chosen = "center"
@@ -213,6 +216,11 @@ class AutoGrid:
     def memory_bytes(self) -> int:
         """Bytes held by the chosen grid."""
         return int(self.grid.memory_bytes)
+
+    @property
+    def entries(self) -> int:
+        """Particle entries stored by the chosen grid."""
+        return int(self.grid.entries)
 
     def contacts(self) -> Contacts:
         """All pairs closer than ``r_i + r_j + margin``, sorted (see :class:`Contacts`).

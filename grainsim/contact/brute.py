@@ -13,31 +13,59 @@ from typing import Any
 
 import numpy as np
 
+from .grid import Grid
 from .pairs import Contacts, empty_contacts
-from .validation import validate_margin, validate_particles
+from .validation import validate_cell_size, validate_margin, validate_particles
 
 #: Rows of the distance matrix computed at once (bounds temporary memory).
 _BLOCK = 512
 
 
-class BruteForce:
+class BruteForce(Grid):
     """All-pairs contact search for tests and small N.
 
     Parameters
     ----------
     positions : array_like, shape (N, 3)
+        Sphere centres (length units).
     radii : array_like, shape (N,)
+        Sphere radii (length units).
+    cell_size : float, optional
+        Ignored: there are no cells.  It is still validated (positive and
+        finite, or None) like every grid's, so that the same arguments work
+        with every grid name, e.g. ``Simulation(grid="brute", cell_size=...)``,
+        and a bad value is an error whichever grid is named.
     margin : float, optional
         Extra contact distance.  Default 0.
+
+    Notes
+    -----
+    Before the grids shared one constructor the third positional argument was
+    ``margin``; pass ``margin`` by keyword.
     """
 
     name = "brute"
 
-    def __init__(self, positions: Any, radii: Any, margin: float = 0.0) -> None:
+    def __init__(self, positions: Any, radii: Any, cell_size: float | None = None,
+                 margin: float = 0.0) -> None:
         self.positions, self.radii = validate_particles(positions, radii)
         self.margin = validate_margin(margin)
+        validate_cell_size(cell_size)
+        self.n = int(self.positions.shape[0])
+        self.build_seconds = 0.0  # nothing is built
+
+    @property
+    def memory_bytes(self) -> int:
+        """0: no structure beyond the validated input."""
+        return 0
+
+    @property
+    def entries(self) -> int:
+        """N: every sphere once."""
+        return self.n
 
     def contacts(self) -> Contacts:
+        """All pairs closer than ``r_i + r_j + margin``, sorted (see :class:`Contacts`)."""
         pos, rad, margin = self.positions, self.radii, self.margin
         n = pos.shape[0]
         stats: dict[str, Any] = {"grid": self.name, "cell_size": None, "cells": 1,

@@ -35,6 +35,7 @@ from numba import njit, prange
 
 # cell_coordinate and cell_keys live in layout (the one home of the key formula);
 # they stay importable from here.
+from .grid import CellGrid
 from .layout import GridLayout, cell_coordinate, cell_keys, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
@@ -200,7 +201,7 @@ def _search(sorted_xyzr, sorted_keys, order, cell_start, dense, origin, cell_siz
         candidates[c] = tested
 
 
-class CenterGrid:
+class CenterGrid(CellGrid):
     """1-Particle:1-Cell uniform grid: each particle stored in its centre's cell.
 
     Parameters

@@ -7,26 +7,31 @@ from typing import Any
 from .auto import AutoGrid
 from .brute import BruteForce
 from .center import CenterGrid
+from .grid import Grid
 from .hierarchical import HierarchicalGrid
 from .overlap import OverlapGrid
 from .pairs import Contacts
 from .validation import validate_cell_size, validate_margin, validate_particles
 
 #: Grid names accepted by :func:`find_contacts`, with the class that implements each.
-GRIDS = {"center": CenterGrid, "overlap": OverlapGrid, "hierarchical": HierarchicalGrid,
-         "auto": AutoGrid, "brute": BruteForce}
+#: All are :class:`~grainsim.contact.grid.Grid` subclasses, built the same way.
+GRIDS: dict[str, type[Grid]] = {"center": CenterGrid, "overlap": OverlapGrid,
+                                "hierarchical": HierarchicalGrid, "auto": AutoGrid,
+                                "brute": BruteForce}
 
 
 def build_grid(positions: Any, radii: Any, *, grid: str = "center",
-               cell_size: float | None = None, margin: float = 0.0):
-    """Build the named grid over the particles (see :func:`find_contacts`)."""
+               cell_size: float | None = None, margin: float = 0.0) -> Grid:
+    """Build the named grid over the particles (see :func:`find_contacts`).
+
+    Every grid is built the same way, ``GRIDS[grid](positions, radii,
+    cell_size=cell_size, margin=margin)`` (see :class:`~grainsim.contact.grid.Grid`).
+    """
     if not isinstance(grid, str) or grid not in GRIDS:
         raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
     positions, radii = validate_particles(positions, radii)
     margin = validate_margin(margin)
     cell_size = validate_cell_size(cell_size)
-    if grid == "brute":
-        return BruteForce(positions, radii, margin)
     return GRIDS[grid](positions, radii, cell_size=cell_size, margin=margin)
 
 

@@ -59,6 +59,7 @@ import numpy as np
 from numba import njit, prange
 
 from .center import gather_sorted
+from .grid import Grid
 from .hierarchical_plan import (COST_WEIGHTS, MAX_LEVELS, SAFE_CELLS, LevelPlan,
                                 best_cells_per_entry, enlarged_cell_size,
                                 enlarged_cell_size_limit, plan_levels, validate_level_sizes,
@@ -182,7 +183,7 @@ def _sum_of_squared_counts(cell_start, lo, hi):
     return total
 
 
-class HierarchicalGrid:
+class HierarchicalGrid(Grid):
     """Hierarchical grid: a 1-Particle:1-Cell grid per size class, one-way cross-level search.
 
     Parameters

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from .grid import CellGrid
 from .layout import GridLayout, key_of_cell, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
@@ -352,7 +353,7 @@ def _search(entry_xyzr, entry_lower, entry_particle, cell_keys, cell_offsets, nx
         encounters[c] = met
 
 
-class OverlapGrid:
+class OverlapGrid(CellGrid):
     """1-Particle:N-Cells uniform grid: each particle stored in every cell it overlaps.
 
     Parameters
