@@ -17,9 +17,9 @@ With ``s = 2 r + margin`` the contact size, ``V`` the extent of the centres and
     cells around each particle); ``5 N`` row lookups (binary searches when the
     grid is sparse).  Cost ``N particle_ns + 5 N row_ns + tests candidate_ns +
     C cell_ns`` (or ``N sparse_sort_ns`` instead of the cells when sparse).
-    This is :func:`~grainsim.contact.hierarchical.plan_levels` with one level.
+    This is :func:`~grainsim.contact.hierarchical_plan.plan_levels` with one level.
 ``hierarchical``
-    the level recipe of :mod:`~grainsim.contact.hierarchical`: entries ``N``;
+    the level recipe of :mod:`~grainsim.contact.hierarchical_plan`: entries ``N``;
     own-level tests ``sum_l 13.5 N_l (N_l / C_l)``; cross-level tests
     ``sum_{l<k} (N_k / C_k) sum_{i in l} (1 + (s_i + S_k) / c_k)^3``; row
     lookups and cells likewise; the cost of the best number of levels.
@@ -49,8 +49,9 @@ from typing import Any
 import numpy as np
 
 from .center import CenterGrid
-from .hierarchical import (COST_WEIGHTS, HierarchicalGrid, LevelPlan, _box_and_radius_range,
-                           plan_levels)
+from .grid import Grid
+from .hierarchical import HierarchicalGrid, box_and_radius_range
+from .hierarchical_plan import COST_WEIGHTS, LevelPlan, plan_levels
 from .overlap import OverlapGrid, best_cell_size, overlap_model, radius_classes
 from .overlap import cost_weights as overlap_cost_weights
 from .pairs import Contacts
@@ -122,7 +123,7 @@ def estimate_grid_costs(positions: np.ndarray, radii: np.ndarray, margin: float 
     plan : LevelPlan
         The hierarchical recipe's levels, reusable by :class:`HierarchicalGrid`.
     """
-    box, _, rmax = _box_and_radius_range(positions, radii)
+    box, _, rmax = box_and_radius_range(positions, radii)
     extent = box[1] - box[0]
     largest = 2.0 * float(rmax) + margin
     estimates: dict[str, dict[str, Any]] = {}
@@ -157,7 +158,7 @@ def choose_grid(estimates: dict[str, dict[str, Any]]) -> str:
     return best
 
 
-class AutoGrid:
+class AutoGrid(Grid):
     """The grid a cost model expects to be fastest for these particles.
 
     Parameters
@@ -192,6 +193,8 @@ class AutoGrid:
         cell_size = validate_cell_size(cell_size)
         t0 = time.perf_counter()
         n = positions.shape[0]
+        self.n = n
+        self.margin = margin
         if n == 0:
             self.estimates: dict[str, dict[str, Any]] = {}
             self.chosen = "center"
@@ -213,6 +216,11 @@ class AutoGrid:
     def memory_bytes(self) -> int:
         """Bytes held by the chosen grid."""
         return int(self.grid.memory_bytes)
+
+    @property
+    def entries(self) -> int:
+        """Particle entries stored by the chosen grid."""
+        return int(self.grid.entries)
 
     def contacts(self) -> Contacts:
         """All pairs closer than ``r_i + r_j + margin``, sorted (see :class:`Contacts`).
