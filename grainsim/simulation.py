@@ -40,9 +40,9 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
-from numba import njit, prange
 
 from .contact import GRIDS, find_contacts
+from .contact.layout import cell_keys_active
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
 from .observables import (ContactForces, Stress, WallForces, contact_stress, kinetic_stress,
@@ -183,20 +183,6 @@ _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
 #: Every key of :meth:`Simulation.state_dict`.
 STATE_KEYS = tuple(_STATE_ARRAYS) + _STATE_INTEGERS + _STATE_FLOATS
-
-
-@njit(cache=True, parallel=True)
-def _cell_keys(positions, active, origin, cell, nx, ny, nz, keys):
-    """Cell key of each centre (z-major), inactive particles last."""
-    big = nx * ny * nz
-    for i in prange(positions.shape[0]):
-        if not active[i]:
-            keys[i] = big
-            continue
-        ix = min(max(int(np.floor((positions[i, 0] - origin[0]) / cell)), 0), nx - 1)
-        iy = min(max(int(np.floor((positions[i, 1] - origin[1]) / cell)), 0), ny - 1)
-        iz = min(max(int(np.floor((positions[i, 2] - origin[2]) / cell)), 0), nz - 1)
-        keys[i] = (iz * ny + iy) * nx + ix
 
 
 class Simulation:
@@ -1260,7 +1246,7 @@ class Simulation:
         lo = self.box.lo
         shape = np.maximum(np.ceil((self.box.hi - lo) / cell).astype(np.int64), 1)
         keys = np.empty(self.n, np.int64)
-        _cell_keys(positions, active, lo, cell, shape[0], shape[1], shape[2], keys)
+        cell_keys_active(positions, active, lo, cell, shape[0], shape[1], shape[2], keys)
         return np.argsort(keys, kind="stable")
 
     def _failure(self, bad: int, x, v, w, ids, active) -> SimulationError:
