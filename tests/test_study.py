@@ -240,9 +240,8 @@ def test_bad_options_fail_before_any_case(tmp_path, change, message):
 
 
 def test_settle_scene_rejects_grids_the_engine_lacks(tmp_path, monkeypatch):
-    from grainsim.study import engine
-
-    monkeypatch.setattr(engine, "engine_grids", lambda: ("center", "overlap"))
+    # The engine takes exactly the grids of grainsim.contact.GRIDS: remove one from it.
+    monkeypatch.delitem(contact_find.GRIDS, "hierarchical")
     with pytest.raises(ValueError, match="unknown grid 'hierarchical' for the settle scene"):
         run_sweep(SweepOptions(rmin=(0.5e-3,), rmax=(1e-3,), grids=("center", "hierarchical"),
                                n=300), tmp_path, progress=False)

@@ -11,12 +11,14 @@ and PNG plots into its output folder.
 - :mod:`~grainsim.study.results` — the CSV schema, append and resume
 - :mod:`~grainsim.study.sweep` — running a sweep locally
 - :mod:`~grainsim.study.cluster` — running it on a Dask cluster
+- :mod:`~grainsim.study.errors` — the errors a sweep raises
 - :mod:`~grainsim.study.report`, :mod:`~grainsim.study.plots` — report.md and PNGs
 """
 
 from .cases import Case, GridVariant, SweepOptions, expand_cases, grid_variants
+from .errors import CaseFailedError, ContactMismatchError
 from .results import COLUMNS
-from .sweep import CaseFailedError, ContactMismatchError, SweepResult, prepare, run_sweep
+from .sweep import SweepResult, prepare, run_sweep
 
 __all__ = ["COLUMNS", "Case", "CaseFailedError", "ContactMismatchError", "GridVariant",
            "SweepOptions", "SweepResult", "expand_cases", "grid_variants", "prepare",

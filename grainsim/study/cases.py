@@ -179,14 +179,16 @@ def _positive(name: str, value: float) -> None:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
-def validate_options(options: SweepOptions, dem_grids: tuple[str, ...] | None = None) -> None:
+def validate_options(options: SweepOptions) -> None:
     """Check every option; raise ``ValueError`` naming the first bad one.
+
+    Both scenes take every grid of :data:`grainsim.contact.GRIDS`: the detection
+    scene calls :func:`~grainsim.contact.find_contacts`, and the DEM engine
+    (the settle scene) accepts exactly those grids.
 
     Parameters
     ----------
     options : SweepOptions
-    dem_grids : tuple of str, optional
-        Grids the DEM engine accepts (checked for the settle scene).
     """
     if not options.rmin or not options.rmax:
         raise ValueError("give at least one rmin and one rmax")
@@ -219,7 +221,7 @@ def validate_options(options: SweepOptions, dem_grids: tuple[str, ...] | None = 
         raise ValueError("give at least one grid")
     if len(set(options.grids)) != len(options.grids):
         raise ValueError(f"grids repeat: {list(options.grids)}")
-    accepted = tuple(dem_grids) if options.scene == "settle" and dem_grids else tuple(GRIDS)
+    accepted = tuple(GRIDS)
     for grid in options.grids:
         if grid not in accepted:
             raise ValueError(f"unknown grid {grid!r} for the {options.scene} scene; choose from "

@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Callable
 
 from .cases import Case, GridVariant
+from .errors import CaseFailedError
 
 
 def _worker_count(client) -> int:
@@ -49,8 +50,6 @@ def run_on_cluster(address: str, cases: list[Case], variants: list[GridVariant],
         an exception); their ids are named and ``--resume`` reruns them.
     """
     from distributed import Client, as_completed
-
-    from .sweep import CaseFailedError
 
     failures: list[tuple[Case, BaseException]] = []
     with Client(address, timeout="30s") as client:

@@ -69,18 +69,3 @@ def run_settle(positions: np.ndarray, radii: np.ndarray, box_side: float, grid: 
     pairs, _ = sim.contacts()
     return EngineRun(seconds, phases, sim.rebuilds - rebuilds_before, pairs, sim.positions)
 
-
-def engine_grids() -> tuple[str, ...]:
-    """Grid names the engine accepts, found by building a two-sphere simulation with each."""
-    from ..contact import GRIDS
-
-    accepted = []
-    x = np.array([[0.25, 0.5, 0.5], [0.75, 0.5, 0.5]])
-    r = np.array([0.1, 0.1])
-    for name in GRIDS:
-        try:
-            settle_simulation(x, r, 1.0, name, None, 0.0)
-        except ValueError:
-            continue
-        accepted.append(name)
-    return tuple(accepted)

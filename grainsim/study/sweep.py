@@ -10,26 +10,21 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 from tqdm import tqdm
 
-from . import engine
-from .cases import Case, GridVariant, SweepOptions, check_memory, check_particle_memory, expand_cases, grid_variants, \
-    validate_options
+from .cases import (Case, GridVariant, SweepOptions, check_memory, check_particle_memory,
+                    expand_cases, grid_variants, validate_options)
+from .errors import CaseFailedError, ContactMismatchError
 from .measure import run_case
 from .results import append_rows, parse_row, read_rows
 
+__all__ = ["CaseFailedError", "ContactMismatchError", "SweepResult", "prepare", "run_sweep",
+           "RESULTS_FILE", "OPTIONS_FILE"]
+
 RESULTS_FILE = "results.csv"
 OPTIONS_FILE = "sweep.json"
-
-
-class ContactMismatchError(RuntimeError):
-    """Two grids found different contacts for the same particles."""
-
-
-class CaseFailedError(RuntimeError):
-    """A case could not finish (e.g. its Dask worker died); rerun with ``--resume``."""
 
 
 @dataclass
@@ -59,8 +54,7 @@ class SweepResult:
 
 def prepare(options: SweepOptions) -> tuple[list[Case], list[GridVariant]]:
     """Validate ``options`` and expand them; raises ``ValueError`` before any case runs."""
-    dem_grids = engine.engine_grids() if options.scene == "settle" else None
-    validate_options(options, dem_grids)
+    validate_options(options)
     check_particle_memory(options)
     cases = expand_cases(options)
     variants = grid_variants(options)
@@ -170,10 +164,3 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
             f"rmax={first['rmax_m']:g} m); see {results}")
     return result
 
-
-def summarize_cases(cases: Iterable[Case]) -> str:
-    """One line: how many cases per reading."""
-    counts: dict[str, int] = {}
-    for case in cases:
-        counts[case.reading] = counts.get(case.reading, 0) + 1
-    return ", ".join(f"{k} reading: {v}" for k, v in counts.items())
