@@ -247,6 +247,16 @@ def test_settle_scene_rejects_grids_the_engine_lacks(tmp_path, monkeypatch):
                                n=300), tmp_path, progress=False)
 
 
+def test_phase_columns_follow_the_engine_phases():
+    """One column per engine timer (grainsim.simulation.PHASES) but the callbacks' one."""
+    from grainsim.simulation import PHASES
+    from grainsim.study.measure import PHASES as STUDY_PHASES
+
+    assert set(STUDY_PHASES) < set(PHASES) and len(set(PHASES) - set(STUDY_PHASES)) == 1
+    assert all(f"{phase}_s" in TIMING_COLUMNS for phase in STUDY_PHASES)
+    assert [c for c in COLUMNS if c[:-2] in PHASES] == [f"{p}_s" for p in STUDY_PHASES]
+
+
 def test_cli_compare(tmp_path, capsys):
     assert main(["compare", "--rmin", "2e-3", "--rmax", "1e-3", "--out", str(tmp_path / "x")]) == 2
     assert "rmin <= rmax" in capsys.readouterr().err

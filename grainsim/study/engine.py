@@ -12,12 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..scenes import SETTLE_MATERIAL, SETTLE_WALLS
-from ..simulation import Simulation
+from ..simulation import PHASES, Simulation
+from .results import COLUMNS
 
-#: Timer names of the engine, mapped to the study's phase columns.
-ENGINE_PHASES = {"grid_build": "grid_build", "pair_search": "pair_search",
-                 "history": "history", "forces": "forces", "walls": "walls",
-                 "integration": "integration", "reorder": "reorder"}
+#: The engine's timers (:data:`grainsim.simulation.PHASES`) that the study reports, in
+#: the order of their ``<phase>_s`` columns of ``results.csv``: every timer with a
+#: column.  The study registers no per-step callbacks, so that timer has none.
+ENGINE_PHASES: tuple[str, ...] = tuple(column[:-2] for column in COLUMNS
+                                       if column.endswith("_s") and column[:-2] in PHASES)
 
 
 @dataclass
@@ -29,7 +31,7 @@ class EngineRun:
     seconds : float
         Wall time of the stepping (s).
     phases : dict of str to float
-        Seconds per phase (keys of :data:`ENGINE_PHASES` values).
+        Seconds per phase, keyed by the names of :data:`ENGINE_PHASES`.
     rebuilds : int
         Pair-list rebuilds during the stepping (the initial build excluded).
     pairs : ndarray, shape (K, 2)
@@ -64,8 +66,8 @@ def run_settle(positions: np.ndarray, radii: np.ndarray, box_side: float, grid: 
     t0 = time.perf_counter()
     sim.run(steps)
     seconds = time.perf_counter() - t0
-    phases = {column: sim.timings.get(name, 0.0) - before.get(name, 0.0)
-              for name, column in ENGINE_PHASES.items()}
+    phases = {name: sim.timings.get(name, 0.0) - before.get(name, 0.0)
+              for name in ENGINE_PHASES}
     pairs, _ = sim.contacts()
     return EngineRun(seconds, phases, sim.rebuilds - rebuilds_before, pairs, sim.positions)
 

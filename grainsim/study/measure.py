@@ -21,8 +21,9 @@ from .cases import Case, GridVariant
 from .placement import overlapping_packing, settle_packing
 from .cases import SETTLE_OVERLAP_TOLERANCE
 
-#: Phase columns, in the order a step runs them.
-PHASES = ("grid_build", "pair_search", "history", "forces", "walls", "integration", "reorder")
+#: Phases timed per case, each in its ``<phase>_s`` column: the engine's
+#: (:data:`grainsim.study.engine.ENGINE_PHASES`, from :data:`grainsim.simulation.PHASES`).
+PHASES = engine.ENGINE_PHASES
 
 #: Held while a case runs, so that one process never runs Numba's parallel
 #: kernels from two threads at once (the workqueue threading layer aborts on
