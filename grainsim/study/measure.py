@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from ..contact import build_grid, find_contacts
+from ..contact.touch import touching
 from . import engine
 from .cases import Case, GridVariant
 from .placement import overlapping_packing, settle_packing
@@ -45,10 +46,10 @@ def initial_state(case: Case) -> tuple[np.ndarray, np.ndarray]:
     return settle_packing(radii, case.box_side, case.seed + 1, SETTLE_OVERLAP_TOLERANCE)
 
 
-def _touching(contacts, radii: np.ndarray) -> np.ndarray:
+def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """The pairs of ``contacts`` that touch (:func:`grainsim.contact.touch.touching`)."""
     pairs = contacts.pairs
-    touch = contacts.distances < radii[pairs[:, 0]] + radii[pairs[:, 1]]
-    return pairs[touch]
+    return pairs[touching(positions, radii, pairs[:, 0], pairs[:, 1])]
 
 
 def _warm_up(case: Case, variant: GridVariant) -> None:
@@ -78,7 +79,8 @@ def _run_detect(case: Case, variant: GridVariant, positions: np.ndarray, radii: 
         phases["grid_build"] += contacts.stats.get("build_seconds", 0.0)
     seconds = time.perf_counter() - t0
     phases["pair_search"] = seconds - phases["grid_build"]
-    return seconds, phases, case.steps, _touching(contacts, radii), positions, contacts.stats
+    return (seconds, phases, case.steps, _touching(contacts, positions, radii), positions,
+            contacts.stats)
 
 
 def _run_dem(case: Case, variant: GridVariant, positions: np.ndarray, radii: np.ndarray):

@@ -54,7 +54,8 @@ COLUMNS: dict[str, str] = {
     "cells": "cells of the grid (nx * ny * nz)",
     "occupied_cells": "cells holding at least one entry",
     "grid_memory_bytes": "memory of the grid's arrays (bytes)",
-    "contacts": "touching pairs (distance < r_i + r_j) at the end of the case",
+    "contacts": "touching pairs (|x_i - x_j|^2 < (r_i + r_j)^2, grainsim.contact.touch) at "
+                "the end of the case",
     "contacts_per_particle": "2 * contacts / n",
     "contacts_digest": "SHA-256 (first 16 hex digits) of the touching pairs",
     "state_digest": "SHA-256 (first 16 hex digits) of the final positions (settle) or of "
