@@ -6,23 +6,30 @@ import argparse
 import sys
 import time
 
-import numba
 import numpy as np
 
 from . import __version__
 from .contact import GRIDS, find_contacts
 from .packing import DISTRIBUTIONS, random_packing
+from .threads import threads
 
 
 def _detect(args: argparse.Namespace) -> int:
-    """Contact detection on a random packing with every grid, checked against each other."""
-    if args.threads:
-        numba.set_num_threads(args.threads)
+    """Contact detection on a random packing with every grid, checked against each other.
+
+    ``--threads N`` holds for the command only (0: keep the current count).
+    """
+    with threads(args.threads or None) as count:
+        return _detect_with(args, count)
+
+
+def _detect_with(args: argparse.Namespace, count: int) -> int:
+    """:func:`_detect` once ``count`` Numba threads are set."""
     positions, radii = random_packing(args.n, args.rmax / args.ratio, args.rmax,
                                       args.solid_fraction, args.distribution, seed=args.seed)
     print(f"grainsim {__version__}: contact detection on {args.n:,} random spheres, "
           f"radii {args.distribution} in [{args.rmax / args.ratio:g}, {args.rmax:g}], "
-          f"solid fraction {args.solid_fraction}, {numba.get_num_threads()} threads")
+          f"solid fraction {args.solid_fraction}, {count} threads")
     header = (f"{'grid':<8} {'cell size':>10} {'entries':>11} {'candidates':>12} "
               f"{'contacts':>10} {'build ms':>9} {'query ms':>9} {'ns/particle':>12}")
     print(header)

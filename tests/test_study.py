@@ -270,6 +270,27 @@ def test_cli_compare(tmp_path, capsys):
     assert {r["threads"] for r in rows} == {"1"}
 
 
+def test_cli_detect_threads_hold_for_the_command_only(capsys, monkeypatch):
+    import numba
+
+    import grainsim.cli
+
+    seen = []
+
+    def recording(*args, **kwargs):
+        seen.append(numba.get_num_threads())
+        return find_contacts(*args, **kwargs)
+
+    monkeypatch.setattr(grainsim.cli, "find_contacts", recording)
+    before = numba.get_num_threads()
+    assert main(["detect", "--n", "2000", "--grids", "center", "overlap", "--threads", "1"]) == 0
+    assert "1 threads" in capsys.readouterr().out
+    assert seen and set(seen) == {1}
+    assert numba.get_num_threads() == before
+    assert main(["detect", "--n", "100", "--threads", "-1"]) == 2
+    assert "threads must be" in capsys.readouterr().err
+
+
 # ---- Dask -------------------------------------------------------------------------------
 distributed = pytest.importorskip("distributed")
 

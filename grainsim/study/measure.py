@@ -17,6 +17,8 @@ import numpy as np
 
 from ..contact import build_grid, find_contacts
 from ..contact.touch import touching
+from ..threads import max_threads
+from ..threads import threads as numba_threads
 from . import engine
 from .cases import Case, GridVariant
 from .placement import overlapping_packing, settle_packing
@@ -110,7 +112,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         The grids; the first is the reference of the contact check.
     threads : int
         Numba threads (0: all); set in the calling thread, as Numba's setting
-        is per thread.
+        is per thread, for the duration of the case (:func:`grainsim.threads.threads`).
 
     Returns
     -------
@@ -119,8 +121,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         ``contacts_match`` is False where a grid's contacts (or, for the settle
         scene, its final state) differ from the reference's.
     """
-    with CASE_LOCK:
-        numba.set_num_threads(threads or numba.config.NUMBA_NUM_THREADS)
+    with CASE_LOCK, numba_threads(threads or max_threads()) as used_threads:
         t0 = time.perf_counter()
         positions, radii = initial_state(case)
         placement_seconds = time.perf_counter() - t0
@@ -131,7 +132,6 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
             repeats = [runner(case, variant, positions, radii) for _ in range(case.repeats)]
             outcomes.append(repeats)
         layer = numba.threading_layer()
-        used_threads = numba.get_num_threads()
     reference_pairs = outcomes[0][0][3]
     reference_state = _digest(outcomes[0][0][4])
     rows = []
