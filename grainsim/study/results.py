@@ -11,6 +11,8 @@ import csv
 import os
 from pathlib import Path
 
+from ..io.files import atomic_path
+
 #: Every column of ``results.csv``, with its meaning and unit.
 COLUMNS: dict[str, str] = {
     "case_id": "stable id of the case (hash of every case parameter); --resume keys on it",
@@ -99,7 +101,8 @@ def read_rows(path: Path, repair: bool = False) -> list[dict]:
     ----------
     path : Path
     repair : bool
-        Rewrite the file without the dropped lines.
+        Rewrite the file without the dropped lines (atomically:
+        :func:`grainsim.io.files.atomic_path`).
 
     Raises
     ------
@@ -119,10 +122,8 @@ def read_rows(path: Path, repair: bool = False) -> list[dict]:
                                  f"use a new --out folder")
     rows = [dict(zip(header, line)) for line in lines if len(line) == len(header)]
     if repair and len(rows) != len(lines):
-        tmp = path.with_suffix(".tmp")
-        tmp.unlink(missing_ok=True)
-        append_rows(tmp, rows)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            append_rows(tmp, rows)
     return rows
 
 
