@@ -1,7 +1,11 @@
 """Built-in scenes and particle generators.
 
 - :func:`jittered_lattice` — centres on a simple cubic lattice, each moved at random
-  by a bounded amount (never enough to make two spheres touch).
+  by a bounded amount.
+- :func:`separated_lattice`, :func:`lattice_spacing`, :func:`lattice_shape` — the
+  lattice of spheres a gap apart that the settle scene and generated scene
+  files (:mod:`grainsim.io.scene`) start from: spacing ``2 r_max (1 + gap)``,
+  jitter below half the free gap, so no two spheres touch.
 - :func:`settle_particles` / :func:`settle` — polydisperse spheres on a jittered
   lattice above the floor of an open-top box, falling and settling under gravity.
 """
@@ -17,7 +21,8 @@ import numpy as np
 from .physics.materials import Material
 from .simulation import Simulation
 
-__all__ = ["SettleScene", "jittered_lattice", "settle_particles", "settle",
+__all__ = ["SettleScene", "jittered_lattice", "lattice_shape", "lattice_spacing",
+           "separated_lattice", "settle_particles", "settle", "LATTICE_JITTER",
            "SETTLE_MATERIAL", "SETTLE_WALLS"]
 
 #: The settle scene's default material (the LIGGGHTS peer deck's values).
@@ -25,6 +30,9 @@ SETTLE_MATERIAL = Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3
                            restitution=0.5, friction=0.5)
 #: Walls of the settle box: floor and four sides; the top is open.
 SETTLE_WALLS = ("x-", "x+", "y-", "y+", "z-")
+#: Largest jitter per axis of :func:`separated_lattice`, as a fraction of the free gap
+#: ``spacing - 2 r_max`` between neighbouring spheres (below 1/2: none ever touch).
+LATTICE_JITTER = 0.45
 
 
 def jittered_lattice(shape: tuple[int, int, int], spacing: float, origin: Any, jitter: float,
@@ -64,6 +72,97 @@ def jittered_lattice(shape: tuple[int, int, int], spacing: float, origin: Any, j
     return points + rng.uniform(-jitter, jitter, size=points.shape)
 
 
+def lattice_spacing(r_max: float, gap: float) -> float:
+    """Lattice constant of spheres of radius up to ``r_max`` a ``gap`` apart: ``2 r_max (1 + gap)``.
+
+    Parameters
+    ----------
+    r_max : float
+        Largest radius (m).
+    gap : float
+        Free gap between neighbouring spheres of radius ``r_max``, as a
+        fraction of their diameter, > 0.
+
+    Returns
+    -------
+    float
+        Spacing (m).
+
+    Examples
+    --------
+    >>> lattice_spacing(1.0, 0.1)
+    2.2
+    """
+    return 2.0 * r_max * (1.0 + gap)
+
+
+def lattice_shape(extent: Any, r_max: float, gap: float) -> tuple[int, int, int]:
+    """Sites per axis of the lattice of :func:`lattice_spacing` that fit in ``extent``.
+
+    Parameters
+    ----------
+    extent : (3,) float
+        Size of the region per axis (m).
+    r_max, gap : float
+        As for :func:`lattice_spacing`.
+
+    Returns
+    -------
+    (nx, ny, nz)
+        ``floor(extent / spacing)`` per axis (0 where not one site fits).
+
+    Examples
+    --------
+    >>> lattice_shape([10.0, 4.5, 2.2], 1.0, 0.1)
+    (4, 2, 1)
+    """
+    spacing = lattice_spacing(r_max, gap)
+    nx, ny, nz = (int(v) for v in np.floor(np.asarray(extent, dtype=np.float64) / spacing))
+    return nx, ny, nz
+
+
+def separated_lattice(corner: Any, shape: tuple[int, int, int], r_max: float, gap: float,
+                      rng: np.random.Generator, count: int | None = None) -> np.ndarray:
+    """Centres of spheres of radius up to ``r_max`` on a jittered lattice; none touch.
+
+    The lattice of :func:`lattice_spacing` ``(r_max, gap)`` starts half a
+    spacing from ``corner``; each centre moves by up to :data:`LATTICE_JITTER`
+    of the free gap ``spacing - 2 r_max`` per axis (:func:`jittered_lattice`,
+    one draw of ``rng.uniform`` for all points).  Spheres stay inside the box
+    ``[corner, corner + shape * spacing]``.
+
+    Parameters
+    ----------
+    corner : (3,) float
+        Lower corner of the lattice's region (m).
+    shape : (nx, ny, nz)
+        Sites per axis; filled x fastest, then y, then z.
+    r_max, gap : float
+        As for :func:`lattice_spacing`.
+    rng : numpy.random.Generator
+    count : int, optional
+        Number of centres (the first ``count`` sites); default all.
+
+    Returns
+    -------
+    (count, 3) float64
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> x = separated_lattice((0.0, 0.0, 0.0), (2, 2, 2), 1.0, 0.1, rng)
+    >>> x.shape
+    (8, 3)
+    >>> d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(8, 1)]
+    >>> bool(d.min() > 2.0) and bool(x.min() > 1.0) and bool(x.max() < 2 * 2.2 - 1.0)
+    True
+    """
+    spacing = lattice_spacing(r_max, gap)
+    jitter = LATTICE_JITTER * (spacing - 2.0 * r_max)
+    origin = np.asarray(corner, dtype=np.float64) + 0.5 * spacing
+    return jittered_lattice(shape, spacing, origin, jitter, rng, count)
+
+
 @dataclass(frozen=True)
 class SettleScene:
     """Arrays of a settle scene, ready for :class:`~grainsim.Simulation` or a peer.
@@ -95,8 +194,9 @@ def settle_particles(n: int = 1000, *, r_min: float = 0.75e-3, r_max: float = 1.
     columns : int, optional
         Lattice sites per horizontal axis; default ``ceil(cbrt(n))`` (a cube).
     gap : float
-        Lattice spacing ``2 r_max (1 + gap)``; centres are jittered by up to
-        half the free gap, so no two spheres touch and none touches a wall.
+        Lattice spacing ``2 r_max (1 + gap)``; centres are jittered by less
+        than half the free gap (:func:`separated_lattice`), so no two spheres
+        touch and none touches a wall.
     seed : int
         Seed of the random radii and jitter.
 
@@ -117,10 +217,8 @@ def settle_particles(n: int = 1000, *, r_min: float = 0.75e-3, r_max: float = 1.
     if columns < 1:
         raise ValueError(f"columns must be >= 1, got {columns!r}")
     layers = -(-int(n) // (columns * columns))
-    spacing = 2.0 * r_max * (1.0 + gap)
-    jitter = 0.45 * (spacing - 2.0 * r_max)
-    origin = np.full(3, 0.5 * spacing)
-    positions = jittered_lattice((columns, columns, layers), spacing, origin, jitter, rng, n)
+    spacing = lattice_spacing(r_max, gap)
+    positions = separated_lattice(np.zeros(3), (columns, columns, layers), r_max, gap, rng, n)
     radii = rng.uniform(r_min, r_max, size=int(n))
     lo = np.zeros(3)
     hi = np.array([columns * spacing, columns * spacing, (layers + 1) * spacing])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import re
 from pathlib import Path
 
@@ -171,6 +172,23 @@ def test_generated_particles_follow_the_spec():
     np.testing.assert_array_equal(parse_scene(BASE).particles.positions, p.positions)
     other = parse_scene(BASE.replace("seed = 3", "seed = 4")).particles
     assert not np.array_equal(other.radii, p.radii)
+
+
+def _digest(*arrays) -> str:
+    digest = hashlib.sha256()
+    for array in arrays:
+        digest.update(np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")).tobytes())
+    return digest.hexdigest()
+
+
+def test_settle_example_particles_are_unchanged():
+    """The particles examples/settle.toml generates, bit for bit (digest of issue 12's code)."""
+    p = read_scene(Path(__file__).parent.parent / "examples" / "settle.toml").particles
+    assert len(p) == 3000 and p.angular_velocities is None
+    assert p.positions[0].tolist() == [0.0013213627302060963, 0.0013296605072681779,
+                                       0.0014457007916337133]
+    assert _digest(p.positions, p.radii, p.velocities, p.types) == \
+        "dee110b5a24844c5ec3fd5daf288717335c88a7ad39e580dce92095c968cbe63"
 
 
 def test_time_and_intervals_in_seconds():

@@ -91,7 +91,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 from ..contact import GRIDS
 from ..packing import DISTRIBUTIONS, random_radii
 from ..physics import FACES, MODELS, Material
-from ..scenes import jittered_lattice
+from ..scenes import lattice_shape, lattice_spacing, separated_lattice
 from ..simulation import Simulation
 from .errors import SceneError
 from .particles_file import ParticleData, load_particles
@@ -306,8 +306,8 @@ def _particles(ctx: _Context, raw: Any, box: dict) -> dict:
     r_max = out["radius"]["max"]
     extent = np.subtract(hi, lo)
     if out["arrangement"] == "lattice":
-        spacing = 2.0 * r_max * (1.0 + out["gap"])
-        sites = np.floor(extent / spacing).astype(int)
+        spacing = lattice_spacing(r_max, out["gap"])
+        sites = np.array(lattice_shape(extent, r_max, out["gap"]))
         if sites.min() < 1 or int(np.prod(sites)) < out["count"]:
             raise ctx.error("particles.count",
                             f"{out['count']} particles do not fit the region: a lattice of "
@@ -448,7 +448,8 @@ def generate_particles(spec: dict) -> ParticleData:
     """Particles of a validated ``[particles]`` generation table.
 
     Radii come from :func:`grainsim.packing.random_radii` with ``seed``; lattice
-    jitter and random centres from ``numpy.random.default_rng(seed + 1)``.
+    jitter (:func:`grainsim.scenes.separated_lattice`) and random centres from
+    ``numpy.random.default_rng(seed + 1)``.
     """
     count, radius, seed = spec["count"], spec["radius"], spec["seed"]
     radii = random_radii(count, radius["min"], radius["max"], radius["distribution"],
@@ -457,10 +458,8 @@ def generate_particles(spec: dict) -> ParticleData:
     lo, hi = np.array(spec["region"]["lo"]), np.array(spec["region"]["hi"])
     rng = np.random.default_rng(seed + 1)
     if spec["arrangement"] == "lattice":
-        spacing = 2.0 * r_max * (1.0 + spec["gap"])
-        shape = tuple(int(s) for s in np.floor((hi - lo) / spacing))
-        jitter = 0.45 * (spacing - 2.0 * r_max)
-        positions = jittered_lattice(shape, spacing, lo + 0.5 * spacing, jitter, rng, count)
+        shape = lattice_shape(hi - lo, r_max, spec["gap"])
+        positions = separated_lattice(lo, shape, r_max, spec["gap"], rng, count)
     else:
         positions = rng.uniform(lo + r_max, hi - r_max, size=(count, 3))
     velocities = np.tile(np.asarray(spec["velocity"], dtype=np.float64), (count, 1))
