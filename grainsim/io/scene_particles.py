@@ -1,0 +1,124 @@
+"""The particles a scene starts from: generated from its ``[particles]`` table, or read.
+
+:func:`generate_particles` makes the particles of a generation table (seeded
+radii, a jittered lattice or random centres); :func:`initial_particles` reads
+a particle file (:mod:`grainsim.io.particles_file`) or generates them, then
+checks them against the scene (inside the box, known types).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..packing import random_radii
+from ..scenes import lattice_shape, separated_lattice
+from .errors import SceneError
+from .particles_file import ParticleData, load_particles
+from .scene_schema import SceneContext
+
+__all__ = ["generate_particles", "check_particles", "initial_particles"]
+
+
+def generate_particles(spec: dict) -> ParticleData:
+    """Particles of a validated ``[particles]`` generation table.
+
+    Radii come from :func:`grainsim.packing.random_radii` with ``seed``; lattice
+    jitter (:func:`grainsim.scenes.separated_lattice`) and random centres from
+    ``numpy.random.default_rng(seed + 1)``.
+
+    Parameters
+    ----------
+    spec : dict
+        The ``particles`` table of a validated config (no ``file`` key).
+
+    Returns
+    -------
+    ParticleData
+        In generation order; no angular velocities.
+    """
+    count, radius, seed = spec["count"], spec["radius"], spec["seed"]
+    radii = random_radii(count, radius["min"], radius["max"], radius["distribution"],
+                         radius.get("large_fraction", 0.01), seed=seed)
+    r_max = radius["max"]
+    lo, hi = np.array(spec["region"]["lo"]), np.array(spec["region"]["hi"])
+    rng = np.random.default_rng(seed + 1)
+    if spec["arrangement"] == "lattice":
+        shape = lattice_shape(hi - lo, r_max, spec["gap"])
+        positions = separated_lattice(lo, shape, r_max, spec["gap"], rng, count)
+    else:
+        positions = rng.uniform(lo + r_max, hi - r_max, size=(count, 3))
+    velocities = np.tile(np.asarray(spec["velocity"], dtype=np.float64), (count, 1))
+    return ParticleData(positions=positions, radii=radii, velocities=velocities,
+                        angular_velocities=None, types=np.full(count, spec["type"], np.int64))
+
+
+def check_particles(ctx: SceneContext, particles: ParticleData, config: dict,
+                    source: Path | None) -> None:
+    """Particles inside the box, types known: errors name the particle file and line.
+
+    Parameters
+    ----------
+    ctx : SceneContext
+    particles : ParticleData
+    config : dict
+        The validated config.
+    source : Path or None
+        The particle file they were read from (None: generated).
+
+    Raises
+    ------
+    SceneError
+        For the first particle outside the box or of an unknown type.
+    """
+    n_types = len(config["physics"]["types"])
+
+    def where(k: int) -> dict:
+        if source is None:
+            return {"path": ctx.path, "key": "particles"}
+        line = int(particles.lines[k]) if particles.lines is not None else None
+        return {"path": source, "line": line}
+
+    lo, hi = np.array(config["box"]["lo"]), np.array(config["box"]["hi"])
+    outside = np.flatnonzero(((particles.positions < lo) | (particles.positions > hi)).any(1))
+    if outside.size:
+        k = int(outside[0])
+        raise SceneError(f"particle {k} at {particles.positions[k].tolist()} is outside the box "
+                         f"lo={lo.tolist()} hi={hi.tolist()}", **where(k))
+    if particles.types is not None:
+        bad = np.flatnonzero(particles.types >= n_types)
+        if bad.size:
+            k = int(bad[0])
+            raise SceneError(f"particle {k} has type {int(particles.types[k])} but "
+                             f"physics.types has {n_types} entries", **where(k))
+
+
+def initial_particles(ctx: SceneContext, config: dict) -> ParticleData:
+    """The particles of a validated config: read from its file or generated, then checked.
+
+    Parameters
+    ----------
+    ctx : SceneContext
+    config : dict
+        The validated config (:func:`grainsim.io.scene_schema.validate_config`).
+
+    Returns
+    -------
+    ParticleData
+
+    Raises
+    ------
+    SceneError
+        For a bad particle file (naming file and line), or particles outside
+        the box or of unknown types.
+    """
+    spec = config["particles"]
+    if "file" in spec:
+        source = Path(spec["file"])
+        particles = load_particles(source)
+    else:
+        source = None
+        particles = generate_particles(spec)
+    check_particles(ctx, particles, config, source)
+    return particles

@@ -1,0 +1,417 @@
+"""Validation of a scene's TOML tables: the schema of :mod:`grainsim.io.scene`, enforced.
+
+:func:`validate_config` turns the tables a TOML parser read into the scene's
+configuration, every default filled in (``"auto"`` where the engine chooses),
+or raises a :class:`~grainsim.io.errors.SceneError` naming the file, line and
+key of the first unknown key, wrong type, missing value or impossible
+geometry.  :func:`key_lines` and :class:`SceneContext` find those lines.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..contact import GRIDS
+from ..packing import DISTRIBUTIONS
+from ..physics import FACES, MODELS, Material
+from ..scenes import lattice_shape, lattice_spacing
+from .errors import SceneError
+
+__all__ = ["SceneContext", "key_lines", "validate_config", "DEFAULT_GAP", "DEFAULT_LOG_ROWS"]
+
+_TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output")
+_MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
+                  "normal_stiffness", "tangential_stiffness")
+_MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
+_GENERATE_KEYS = ("count", "radius", "region", "arrangement", "gap", "seed", "velocity", "type")
+_ARRANGEMENTS = ("lattice", "random")
+_OUTPUT_STREAMS = ("vtk", "log", "checkpoint")
+#: Rows of the CSV log over a run when ``[output.log]`` is not given.
+DEFAULT_LOG_ROWS = 100
+#: Lattice gap of generated particles when ``particles.gap`` is not given.
+DEFAULT_GAP = 0.1
+
+
+# ---- where keys are: dotted key -> line ------------------------------------------------
+_HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
+_KEY = re.compile(r"^\s*([A-Za-z0-9_\-\"'. ]+?)\s*=")
+_INLINE_KEY = re.compile(r"([A-Za-z0-9_\-]+)\s*=")
+
+
+def _clean_key(raw: str) -> str:
+    return ".".join(part.strip().strip("\"'") for part in raw.split("."))
+
+
+def key_lines(text: str) -> dict[str, int]:
+    """Line (1-based) of each table header and key of a TOML text, by dotted key.
+
+    A light scan, enough for error messages: keys of an inline table map to
+    the line of the table's key.
+
+    Parameters
+    ----------
+    text : str
+        TOML.
+
+    Returns
+    -------
+    dict of str to int
+
+    Examples
+    --------
+    >>> text = "[box]\\nlo = [0, 0, 0]\\n\\n[particles]\\nradius = { min = 1, max = 2 }\\n"
+    >>> key_lines(text)  # doctest: +NORMALIZE_WHITESPACE
+    {'box': 1, 'box.lo': 2, 'particles': 4, 'particles.radius': 5,
+     'particles.radius.min': 5, 'particles.radius.max': 5}
+    """
+    lines: dict[str, int] = {}
+    prefix = ""
+    for number, line in enumerate(text.splitlines(), start=1):
+        header = _HEADER.match(line)
+        if header:
+            prefix = _clean_key(header.group(1))
+            lines.setdefault(prefix, number)
+            continue
+        key = _KEY.match(line)
+        if key:
+            dotted = _clean_key(key.group(1))
+            full = f"{prefix}.{dotted}" if prefix else dotted
+            lines.setdefault(full, number)
+            rest = line[key.end():]
+            if rest.lstrip().startswith("{"):
+                for sub in _INLINE_KEY.finditer(rest):
+                    lines.setdefault(f"{full}.{sub.group(1)}", number)
+    return lines
+
+
+@dataclass
+class SceneContext:
+    """Where a scene came from, to name file and line in errors.
+
+    Attributes
+    ----------
+    path : Path or None
+        The scene file (None for text); particle files are relative to its folder.
+    lines : dict of str to int
+        Line of each dotted key (:func:`key_lines`).
+    """
+
+    path: Path | None
+    lines: dict[str, int] = field(default_factory=dict)
+
+    def error(self, key: str | None, message: str) -> SceneError:
+        """A :class:`SceneError` about ``key`` (dotted, ``[k]`` for list items), at its line."""
+        line = None
+        if key:
+            parts = re.sub(r"\[\d+\]", "", key).split(".")
+            while parts and line is None:
+                line = self.lines.get(".".join(parts))
+                parts.pop()
+        return SceneError(message, path=self.path, line=line, key=key)
+
+
+# ---- value checks ----------------------------------------------------------------------
+def _type_name(value: Any) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "a list", dict: "a table"}.get(type(value), type(value).__name__)
+
+
+def _number(ctx: SceneContext, key: str, value: Any, *, positive: bool = False,
+            nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ctx.error(key, f"expected a number, got {_type_name(value)} ({value!r})")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ctx.error(key, f"must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise ctx.error(key, f"must be positive, got {value!r}")
+    if nonnegative and value < 0:
+        raise ctx.error(key, f"must be >= 0, got {value!r}")
+    return value
+
+
+def _integer(ctx: SceneContext, key: str, value: Any, *, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ctx.error(key, f"expected an integer, got {_type_name(value)} ({value!r})")
+    if minimum is not None and value < minimum:
+        raise ctx.error(key, f"must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _string(ctx: SceneContext, key: str, value: Any, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str):
+        raise ctx.error(key, f"expected a string, got {_type_name(value)} ({value!r})")
+    if choices is not None and value not in choices:
+        raise ctx.error(key, f"unknown value {value!r}; choose one of {list(choices)}")
+    return value
+
+
+def _vector(ctx: SceneContext, key: str, value: Any) -> list[float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ctx.error(key, f"expected a list of 3 numbers, got {value!r}")
+    return [_number(ctx, f"{key}[{k}]", v) for k, v in enumerate(value)]
+
+
+def _table(ctx: SceneContext, key: str, value: Any, allowed: tuple[str, ...],
+           required: tuple[str, ...] = ()) -> dict:
+    if not isinstance(value, dict):
+        raise ctx.error(key, f"expected a table, got {_type_name(value)} ({value!r})")
+    for name in value:
+        if name not in allowed:
+            raise ctx.error(f"{key}.{name}" if key else name,
+                            f"unknown key {name!r}; allowed here: {list(allowed)}")
+    for name in required:
+        if name not in value:
+            raise ctx.error(key, f"missing required key {(key + '.') if key else ''}{name}")
+    return value
+
+
+def _auto_or_number(ctx: SceneContext, key: str, value: Any, **checks: bool) -> float | str:
+    if value == "auto":
+        return "auto"
+    if isinstance(value, str):
+        raise ctx.error(key, f"expected a number or \"auto\", got {value!r}")
+    return _number(ctx, key, value, **checks)
+
+
+# ---- sections --------------------------------------------------------------------------
+def _box(ctx: SceneContext, raw: Any) -> dict:
+    box = _table(ctx, "box", raw, ("lo", "hi", "walls"), ("lo", "hi"))
+    lo = _vector(ctx, "box.lo", box["lo"])
+    hi = _vector(ctx, "box.hi", box["hi"])
+    for axis in range(3):
+        if not lo[axis] < hi[axis]:
+            raise ctx.error("box.hi", f"box needs lo < hi on every axis; axis {'xyz'[axis]}: "
+                                      f"lo={lo[axis]!r}, hi={hi[axis]!r}")
+    walls = box.get("walls", list(FACES))
+    if not isinstance(walls, list):
+        raise ctx.error("box.walls", f"expected a list of face names, got {walls!r}")
+    for k, wall in enumerate(walls):
+        _string(ctx, f"box.walls[{k}]", wall, FACES)
+    if len(set(walls)) != len(walls):
+        raise ctx.error("box.walls", f"a face is named twice: {walls}")
+    return {"lo": lo, "hi": hi, "walls": [f for f in FACES if f in walls]}
+
+
+def _radius(ctx: SceneContext, raw: Any) -> dict:
+    key = "particles.radius"
+    if not isinstance(raw, dict):
+        value = _number(ctx, key, raw, positive=True)
+        return {"distribution": "uniform", "min": value, "max": value}
+    spec = _table(ctx, key, raw, ("distribution", "min", "max", "large_fraction"),
+                  ("min", "max"))
+    out = {"distribution": _string(ctx, f"{key}.distribution",
+                                   spec.get("distribution", "uniform"), DISTRIBUTIONS),
+           "min": _number(ctx, f"{key}.min", spec["min"], positive=True),
+           "max": _number(ctx, f"{key}.max", spec["max"], positive=True)}
+    if out["min"] > out["max"]:
+        raise ctx.error(f"{key}.min", f"min={out['min']!r} exceeds max={out['max']!r}")
+    if "large_fraction" in spec:
+        fraction = _number(ctx, f"{key}.large_fraction", spec["large_fraction"])
+        if not 0.0 <= fraction <= 1.0:
+            raise ctx.error(f"{key}.large_fraction", f"must lie in [0, 1], got {fraction!r}")
+        out["large_fraction"] = fraction
+    return out
+
+
+def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
+    spec = _table(ctx, "particles", raw, ("file",) + _GENERATE_KEYS)
+    if "file" in spec:
+        extra = [k for k in spec if k != "file"]
+        if extra:
+            raise ctx.error(f"particles.{extra[0]}", "particles come from a file or are "
+                            "generated, not both: remove 'file' or the generation keys")
+        name = _string(ctx, "particles.file", spec["file"])
+        base = ctx.path.parent if ctx.path is not None else Path.cwd()
+        return {"file": str((base / name).resolve())}
+    if "count" not in spec:
+        raise ctx.error("particles", "missing required key: give particles.file, or "
+                                     "particles.count and particles.radius to generate them")
+    if "radius" not in spec:
+        raise ctx.error("particles", "missing required key particles.radius")
+    out: dict[str, Any] = {"count": _integer(ctx, "particles.count", spec["count"], minimum=1),
+                           "radius": _radius(ctx, spec["radius"])}
+    region = spec.get("region", {"lo": box["lo"], "hi": box["hi"]})
+    region = _table(ctx, "particles.region", region, ("lo", "hi"), ("lo", "hi"))
+    lo = _vector(ctx, "particles.region.lo", region["lo"])
+    hi = _vector(ctx, "particles.region.hi", region["hi"])
+    for axis in range(3):
+        if not lo[axis] < hi[axis]:
+            raise ctx.error("particles.region", f"region needs lo < hi; axis {'xyz'[axis]}: "
+                                                f"lo={lo[axis]!r}, hi={hi[axis]!r}")
+        if lo[axis] < box["lo"][axis] or hi[axis] > box["hi"][axis]:
+            raise ctx.error("particles.region", f"region lo={lo} hi={hi} is not inside the box "
+                                                f"lo={box['lo']} hi={box['hi']}")
+    out["region"] = {"lo": lo, "hi": hi}
+    out["arrangement"] = _string(ctx, "particles.arrangement",
+                                 spec.get("arrangement", "lattice"), _ARRANGEMENTS)
+    out["gap"] = _number(ctx, "particles.gap", spec.get("gap", DEFAULT_GAP), positive=True)
+    out["seed"] = _integer(ctx, "particles.seed", spec.get("seed", 0), minimum=0)
+    out["velocity"] = _vector(ctx, "particles.velocity", spec.get("velocity", [0.0, 0.0, 0.0]))
+    out["type"] = _integer(ctx, "particles.type", spec.get("type", 0), minimum=0)
+    # Geometry: does the requested count fit?
+    r_max = out["radius"]["max"]
+    extent = np.subtract(hi, lo)
+    if out["arrangement"] == "lattice":
+        spacing = lattice_spacing(r_max, out["gap"])
+        sites = np.array(lattice_shape(extent, r_max, out["gap"]))
+        if sites.min() < 1 or int(np.prod(sites)) < out["count"]:
+            raise ctx.error("particles.count",
+                            f"{out['count']} particles do not fit the region: a lattice of "
+                            f"spacing {spacing:g} m has {sites[0]} x {sites[1]} x {sites[2]} = "
+                            f"{int(np.prod(np.maximum(sites, 0)))} sites; enlarge the region or "
+                            f"reduce count, radius or gap")
+    elif extent.min() <= 2.0 * r_max:
+        raise ctx.error("particles.region", f"region extent {extent.tolist()} is not larger "
+                                            f"than a particle diameter {2 * r_max:g}")
+    return out
+
+
+def _materials(ctx: SceneContext, raw: Any) -> dict:
+    if not isinstance(raw, dict) or not raw:
+        raise ctx.error("materials", "expected at least one [materials.NAME] table")
+    out = {}
+    for name, spec in raw.items():
+        key = f"materials.{name}"
+        spec = _table(ctx, key, spec, _MATERIAL_KEYS, _MATERIAL_REQUIRED)
+        values = {k: _number(ctx, f"{key}.{k}", spec[k]) for k in _MATERIAL_KEYS if k in spec}
+        try:
+            Material(**values)
+        except ValueError as error:
+            bad = next((k for k in values if str(error).startswith(k)), None)
+            raise ctx.error(f"{key}.{bad}" if bad else key, str(error)) from None
+        out[name] = values
+    return out
+
+
+def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
+    spec = _table(ctx, "physics", raw, ("model", "gravity", "types", "wall_material",
+                                        "max_overlap"))
+    out: dict[str, Any] = {
+        "model": _string(ctx, "physics.model", spec.get("model", "hertz"), tuple(MODELS)),
+        "gravity": _vector(ctx, "physics.gravity", spec.get("gravity", [0.0, 0.0, -9.81])),
+    }
+    names = tuple(materials)
+    if "types" in spec:
+        types = spec["types"]
+        if not isinstance(types, list) or not types:
+            raise ctx.error("physics.types", f"expected a non-empty list of material names, "
+                                             f"got {types!r}")
+        out["types"] = [_string(ctx, f"physics.types[{k}]", t, names)
+                        for k, t in enumerate(types)]
+    elif len(names) == 1:
+        out["types"] = [names[0]]
+    else:
+        raise ctx.error("physics.types", f"several materials {list(names)}: physics.types must "
+                                         f"say which material each particle type is")
+    if "wall_material" in spec:
+        out["wall_material"] = _string(ctx, "physics.wall_material", spec["wall_material"],
+                                       names)
+    max_overlap = _number(ctx, "physics.max_overlap", spec.get("max_overlap", 0.25))
+    if not 0.0 < max_overlap < 1.0:
+        raise ctx.error("physics.max_overlap", f"must lie in (0, 1), got {max_overlap!r}")
+    out["max_overlap"] = max_overlap
+    if out["model"] == "linear":
+        used = set(out["types"]) | ({out["wall_material"]} if "wall_material" in out else set())
+        for name in sorted(used):
+            for k in ("normal_stiffness", "tangential_stiffness"):
+                if k not in materials[name]:
+                    raise ctx.error(f"materials.{name}",
+                                    f"physics.model = \"linear\" needs materials.{name}.{k}")
+    return out
+
+
+def _grid(ctx: SceneContext, raw: Any) -> dict:
+    spec = _table(ctx, "grid", raw, ("kind", "cell_size", "skin", "reorder_every"))
+    return {"kind": _string(ctx, "grid.kind", spec.get("kind", "center"), tuple(GRIDS)),
+            "cell_size": _auto_or_number(ctx, "grid.cell_size", spec.get("cell_size", "auto"),
+                                         positive=True),
+            "skin": _auto_or_number(ctx, "grid.skin", spec.get("skin", "auto"),
+                                    nonnegative=True),
+            "reorder_every": _integer(ctx, "grid.reorder_every", spec.get("reorder_every", 20),
+                                      minimum=0)}
+
+
+def _run(ctx: SceneContext, raw: Any) -> dict:
+    spec = _table(ctx, "run", raw, ("steps", "time", "dt", "threads"))
+    if ("steps" in spec) == ("time" in spec):
+        raise ctx.error("run", "give exactly one of run.steps (number of steps) and run.time "
+                               "(simulated seconds)")
+    out: dict[str, Any] = {}
+    if "steps" in spec:
+        out["steps"] = _integer(ctx, "run.steps", spec["steps"], minimum=0)
+    else:
+        out["time"] = _number(ctx, "run.time", spec["time"], positive=True)
+    out["dt"] = _auto_or_number(ctx, "run.dt", spec.get("dt", "auto"), positive=True)
+    out["threads"] = _integer(ctx, "run.threads", spec.get("threads", 0), minimum=0)
+    return out
+
+
+def _interval(ctx: SceneContext, key: str, raw: Any, extra: tuple[str, ...] = ()) -> dict:
+    spec = _table(ctx, key, raw, ("every", "interval") + extra)
+    if ("every" in spec) == ("interval" in spec):
+        raise ctx.error(key, f"give exactly one of {key}.every (steps) and {key}.interval "
+                             f"(simulated seconds)")
+    if "every" in spec:
+        return {"every": _integer(ctx, f"{key}.every", spec["every"], minimum=1)}
+    return {"interval": _number(ctx, f"{key}.interval", spec["interval"], positive=True)}
+
+
+def _output(ctx: SceneContext, raw: Any) -> dict:
+    spec = _table(ctx, "output", raw, ("directory",) + _OUTPUT_STREAMS)
+    stem = ctx.path.stem if ctx.path is not None else "scene"
+    out: dict[str, Any] = {"directory": _string(ctx, "output.directory",
+                                                spec.get("directory", f"{stem}-out"))}
+    if "vtk" in spec:
+        vtk = _interval(ctx, "output.vtk", spec["vtk"], ("contacts",))
+        contacts = spec["vtk"].get("contacts", False)
+        if not isinstance(contacts, bool):
+            raise ctx.error("output.vtk.contacts", f"expected a boolean, got {contacts!r}")
+        vtk["contacts"] = contacts
+        out["vtk"] = vtk
+    if "log" in spec:
+        out["log"] = _interval(ctx, "output.log", spec["log"])
+    if "checkpoint" in spec:
+        out["checkpoint"] = _interval(ctx, "output.checkpoint", spec["checkpoint"])
+    return out
+
+
+def validate_config(ctx: SceneContext, raw: dict) -> dict:
+    """The configuration of a scene from its TOML tables, defaults filled in.
+
+    Parameters
+    ----------
+    ctx : SceneContext
+        Where ``raw`` came from, named in errors.
+    raw : dict
+        The document as a TOML parser returns it.
+
+    Returns
+    -------
+    dict
+        Tables ``box``, ``particles``, ``materials``, ``physics``, ``grid``,
+        ``run`` and ``output``, every key explicit (schema:
+        :mod:`grainsim.io.scene`); a particle file's path is made absolute.
+
+    Raises
+    ------
+    SceneError
+        At the first problem.
+    """
+    _table(ctx, "", raw, _TABLES, ("box", "particles", "materials", "run"))
+    box = _box(ctx, raw["box"])
+    materials = _materials(ctx, raw["materials"])
+    config = {"box": box,
+              "particles": _particles(ctx, raw["particles"], box),
+              "materials": materials,
+              "physics": _physics(ctx, raw.get("physics", {}), materials),
+              "grid": _grid(ctx, raw.get("grid", {})),
+              "run": _run(ctx, raw["run"]),
+              "output": _output(ctx, raw.get("output", {}))}
+    return config
