@@ -101,9 +101,9 @@ from .scene_particles import generate_particles, initial_particles
 from .scene_schema import DEFAULT_GAP, DEFAULT_LOG_ROWS, SceneContext, key_lines, validate_config
 from .toml_writer import dump_toml
 
-__all__ = ["Scene", "read_scene", "parse_scene", "load_scene", "scene_from_config", "SceneError",
+__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "read_scene", "scene_from_config",
            # at home in the modules this one is made of, importable from here too
-           "dump_toml", "generate_particles", "key_lines", "DEFAULT_GAP", "DEFAULT_LOG_ROWS"]
+           "DEFAULT_GAP", "DEFAULT_LOG_ROWS", "dump_toml", "generate_particles", "key_lines"]
 
 
 # ---- the scene -------------------------------------------------------------------------

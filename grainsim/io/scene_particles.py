@@ -18,7 +18,7 @@ from .errors import SceneError
 from .particles_file import ParticleData, load_particles
 from .scene_schema import SceneContext
 
-__all__ = ["generate_particles", "check_particles", "initial_particles"]
+__all__ = ["check_particles", "generate_particles", "initial_particles"]
 
 
 def generate_particles(spec: dict) -> ParticleData:

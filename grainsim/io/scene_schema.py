@@ -23,7 +23,7 @@ from ..physics import FACES, MODELS, Material
 from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
 
-__all__ = ["SceneContext", "key_lines", "validate_config", "DEFAULT_GAP", "DEFAULT_LOG_ROWS"]
+__all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "key_lines", "validate_config"]
 
 _TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output")
 _MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",

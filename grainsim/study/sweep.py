@@ -20,8 +20,8 @@ from .errors import CaseFailedError, ContactMismatchError
 from .measure import run_case
 from .results import append_rows, parse_row, read_rows
 
-__all__ = ["CaseFailedError", "ContactMismatchError", "SweepResult", "prepare", "run_sweep",
-           "RESULTS_FILE", "OPTIONS_FILE"]
+__all__ = ["OPTIONS_FILE", "RESULTS_FILE", "CaseFailedError", "ContactMismatchError",
+           "SweepResult", "prepare", "run_sweep"]
 
 RESULTS_FILE = "results.csv"
 OPTIONS_FILE = "sweep.json"
