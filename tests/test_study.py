@@ -240,12 +240,21 @@ def test_bad_options_fail_before_any_case(tmp_path, change, message):
 
 
 def test_settle_scene_rejects_grids_the_engine_lacks(tmp_path, monkeypatch):
-    from grainsim.study import engine
-
-    monkeypatch.setattr(engine, "engine_grids", lambda: ("center", "overlap"))
+    # The engine takes exactly the grids of grainsim.contact.GRIDS: remove one from it.
+    monkeypatch.delitem(contact_find.GRIDS, "hierarchical")
     with pytest.raises(ValueError, match="unknown grid 'hierarchical' for the settle scene"):
         run_sweep(SweepOptions(rmin=(0.5e-3,), rmax=(1e-3,), grids=("center", "hierarchical"),
                                n=300), tmp_path, progress=False)
+
+
+def test_phase_columns_follow_the_engine_phases():
+    """One column per engine timer (grainsim.simulation.PHASES) but the callbacks' one."""
+    from grainsim.simulation import PHASES
+    from grainsim.study.measure import PHASES as STUDY_PHASES
+
+    assert set(STUDY_PHASES) < set(PHASES) and len(set(PHASES) - set(STUDY_PHASES)) == 1
+    assert all(f"{phase}_s" in TIMING_COLUMNS for phase in STUDY_PHASES)
+    assert [c for c in COLUMNS if c[:-2] in PHASES] == [f"{p}_s" for p in STUDY_PHASES]
 
 
 def test_cli_compare(tmp_path, capsys):
@@ -259,6 +268,27 @@ def test_cli_compare(tmp_path, capsys):
     rows = read_rows(out / "results.csv")
     assert [r["grid_label"] for r in rows] == ["center", "overlap"]
     assert {r["threads"] for r in rows} == {"1"}
+
+
+def test_cli_detect_threads_hold_for_the_command_only(capsys, monkeypatch):
+    import numba
+
+    import grainsim.cli
+
+    seen = []
+
+    def recording(*args, **kwargs):
+        seen.append(numba.get_num_threads())
+        return find_contacts(*args, **kwargs)
+
+    monkeypatch.setattr(grainsim.cli, "find_contacts", recording)
+    before = numba.get_num_threads()
+    assert main(["detect", "--n", "2000", "--grids", "center", "overlap", "--threads", "1"]) == 0
+    assert "1 threads" in capsys.readouterr().out
+    assert seen and set(seen) == {1}
+    assert numba.get_num_threads() == before
+    assert main(["detect", "--n", "100", "--threads", "-1"]) == 2
+    assert "threads must be" in capsys.readouterr().err
 
 
 # ---- Dask -------------------------------------------------------------------------------

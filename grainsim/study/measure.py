@@ -16,13 +16,17 @@ import numba
 import numpy as np
 
 from ..contact import build_grid, find_contacts
+from ..contact.touch import touching
+from ..threads import max_threads
+from ..threads import threads as numba_threads
 from . import engine
 from .cases import Case, GridVariant
 from .placement import overlapping_packing, settle_packing
 from .cases import SETTLE_OVERLAP_TOLERANCE
 
-#: Phase columns, in the order a step runs them.
-PHASES = ("grid_build", "pair_search", "history", "forces", "walls", "integration", "reorder")
+#: Phases timed per case, each in its ``<phase>_s`` column: the engine's
+#: (:data:`grainsim.study.engine.ENGINE_PHASES`, from :data:`grainsim.simulation.PHASES`).
+PHASES = engine.ENGINE_PHASES
 
 #: Held while a case runs, so that one process never runs Numba's parallel
 #: kernels from two threads at once (the workqueue threading layer aborts on
@@ -44,10 +48,10 @@ def initial_state(case: Case) -> tuple[np.ndarray, np.ndarray]:
     return settle_packing(radii, case.box_side, case.seed + 1, SETTLE_OVERLAP_TOLERANCE)
 
 
-def _touching(contacts, radii: np.ndarray) -> np.ndarray:
+def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """The pairs of ``contacts`` that touch (:func:`grainsim.contact.touch.touching`)."""
     pairs = contacts.pairs
-    touch = contacts.distances < radii[pairs[:, 0]] + radii[pairs[:, 1]]
-    return pairs[touch]
+    return pairs[touching(positions, radii, pairs[:, 0], pairs[:, 1])]
 
 
 def _warm_up(case: Case, variant: GridVariant) -> None:
@@ -77,7 +81,8 @@ def _run_detect(case: Case, variant: GridVariant, positions: np.ndarray, radii: 
         phases["grid_build"] += contacts.stats.get("build_seconds", 0.0)
     seconds = time.perf_counter() - t0
     phases["pair_search"] = seconds - phases["grid_build"]
-    return seconds, phases, case.steps, _touching(contacts, radii), positions, contacts.stats
+    return (seconds, phases, case.steps, _touching(contacts, positions, radii), positions,
+            contacts.stats)
 
 
 def _run_dem(case: Case, variant: GridVariant, positions: np.ndarray, radii: np.ndarray):
@@ -107,7 +112,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         The grids; the first is the reference of the contact check.
     threads : int
         Numba threads (0: all); set in the calling thread, as Numba's setting
-        is per thread.
+        is per thread, for the duration of the case (:func:`grainsim.threads.threads`).
 
     Returns
     -------
@@ -116,8 +121,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         ``contacts_match`` is False where a grid's contacts (or, for the settle
         scene, its final state) differ from the reference's.
     """
-    with CASE_LOCK:
-        numba.set_num_threads(threads or numba.config.NUMBA_NUM_THREADS)
+    with CASE_LOCK, numba_threads(threads or max_threads()) as used_threads:
         t0 = time.perf_counter()
         positions, radii = initial_state(case)
         placement_seconds = time.perf_counter() - t0
@@ -128,7 +132,6 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
             repeats = [runner(case, variant, positions, radii) for _ in range(case.repeats)]
             outcomes.append(repeats)
         layer = numba.threading_layer()
-        used_threads = numba.get_num_threads()
     reference_pairs = outcomes[0][0][3]
     reference_state = _digest(outcomes[0][0][4])
     rows = []

@@ -11,6 +11,8 @@ import csv
 import os
 from pathlib import Path
 
+from ..io.files import atomic_path
+
 #: Every column of ``results.csv``, with its meaning and unit.
 COLUMNS: dict[str, str] = {
     "case_id": "stable id of the case (hash of every case parameter); --resume keys on it",
@@ -54,7 +56,8 @@ COLUMNS: dict[str, str] = {
     "cells": "cells of the grid (nx * ny * nz)",
     "occupied_cells": "cells holding at least one entry",
     "grid_memory_bytes": "memory of the grid's arrays (bytes)",
-    "contacts": "touching pairs (distance < r_i + r_j) at the end of the case",
+    "contacts": "touching pairs (|x_i - x_j|^2 < (r_i + r_j)^2, grainsim.contact.touch) at "
+                "the end of the case",
     "contacts_per_particle": "2 * contacts / n",
     "contacts_digest": "SHA-256 (first 16 hex digits) of the touching pairs",
     "state_digest": "SHA-256 (first 16 hex digits) of the final positions (settle) or of "
@@ -98,7 +101,8 @@ def read_rows(path: Path, repair: bool = False) -> list[dict]:
     ----------
     path : Path
     repair : bool
-        Rewrite the file without the dropped lines.
+        Rewrite the file without the dropped lines (atomically:
+        :func:`grainsim.io.files.atomic_path`).
 
     Raises
     ------
@@ -118,10 +122,8 @@ def read_rows(path: Path, repair: bool = False) -> list[dict]:
                                  f"use a new --out folder")
     rows = [dict(zip(header, line)) for line in lines if len(line) == len(header)]
     if repair and len(rows) != len(lines):
-        tmp = path.with_suffix(".tmp")
-        tmp.unlink(missing_ok=True)
-        append_rows(tmp, rows)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            append_rows(tmp, rows)
     return rows
 
 
