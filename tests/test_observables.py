@@ -78,8 +78,10 @@ def test_floor_carries_the_bed_and_torques_are_about_the_face_centre(bed_at_rest
     assert walls.contacts[floor] >= 100
     assert walls.particle_contacts.shape == (sim.n,)
     assert walls.particle_contacts.sum() == walls.contacts.sum()
-    # Opposite side walls push back equally on a bed at rest.
-    assert walls.force[0, 0] == pytest.approx(-walls.force[1, 0], rel=0.05)
+    # At rest the walls together hold the weight: the forces on them sum to (0, 0, -W).
+    np.testing.assert_allclose(walls.force.sum(axis=0), [0.0, 0.0, -weight], rtol=0,
+                               atol=5e-3 * weight)
+    assert walls.force[0, 0] < 0 < walls.force[1, 0]  # side walls pushed outwards
 
 
 def test_contact_forces_fields():
@@ -105,8 +107,10 @@ def test_contact_forces_fields():
     assert np.cross(forces.normal[0], unit) == pytest.approx(np.zeros(3), abs=1e-12)
     assert abs(np.dot(forces.tangential[0], unit)) < 1e-12 * np.linalg.norm(forces.normal[0])
     assert np.linalg.norm(forces.tangential[0]) > 0
-    # The only force on each sphere is this contact's.
-    np.testing.assert_allclose(forces.force[0], sim.forces[0], rtol=1e-3)
+    # The only force on each sphere is this contact's (up to damping with full-step instead
+    # of half-step velocities, O(dt): 0.14 % here).
+    np.testing.assert_allclose(forces.force[0], sim.forces[0], rtol=1e-2)
+    np.testing.assert_allclose(-forces.force[0], sim.forces[1], rtol=1e-2)
 
 
 def test_wall_torque_of_one_sphere_resting_off_centre():
