@@ -33,12 +33,11 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
-
-import numpy as np
 
 import numba
+import numpy as np
 
 import grainsim
 
@@ -317,7 +316,8 @@ def bench_case(case: Case, threads_list: list[int], repeats: int, verify: bool,
             row.note = f"cell {cell:.3g} (default {default_cell:.3g})"
         for t in threads_list:
             numba.set_num_threads(t)
-            med, c, k = median_run(lambda: grainsim_run(case, grid, cell), repeats)
+            # The closure runs within this iteration: its loop variables are current.
+            med, c, k = median_run(lambda: grainsim_run(case, grid, cell), repeats)  # noqa: B023
             row.ns[t] = med * 1e9 / n
             st = dict(c.stats)
             st["total_seconds"] = med
@@ -355,7 +355,7 @@ def bench_case(case: Case, threads_list: list[int], repeats: int, verify: bool,
         for t in thread_counts:
             raws: list[dict] = []
 
-            def once():
+            def once(name=name, t=t, raws=raws):
                 raw: dict = {}
                 res = PEERS[name](case, t, raw)
                 raws.append(raw)
@@ -432,8 +432,9 @@ def format_table(results: list[tuple[Case, list[Row]]], threads_list: list[int],
         lines += ["| " + " | ".join(b) + " |" for b in body]
         return "\n".join(lines)
     widths = [max(len(head[k]), *(len(b[k]) for b in body)) for k in range(len(head))]
-    fmt = lambda cells: "  ".join(c.ljust(w) if k < 3 else c.rjust(w)
-                                  for k, (c, w) in enumerate(zip(cells, widths)))
+    def fmt(cells):
+        return "  ".join(c.ljust(w) if k < 3 else c.rjust(w)
+                         for k, (c, w) in enumerate(zip(cells, widths)))
     lines = [fmt(head), "  ".join("-" * w for w in widths)]
     prev = None
     for b in body:

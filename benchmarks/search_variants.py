@@ -32,8 +32,8 @@ import argparse
 import resource
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -41,10 +41,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numba  # noqa: E402
+from contacts import make_case  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
 import grainsim  # noqa: E402
-from contacts import make_case  # noqa: E402
 from grainsim.contact.center import CHUNK, CenterGrid, _search, cell_coordinate  # noqa: E402
 from grainsim.contact.pairs import PairBuffer  # noqa: E402
 

@@ -30,8 +30,8 @@ import argparse
 import platform
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -40,7 +40,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numba  # noqa: E402
 
 import grainsim  # noqa: E402
-
 
 RadiusGenerator = Callable[[int, np.random.Generator], np.ndarray]
 

@@ -11,8 +11,16 @@ import numba as _numba
 if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(_os.environ):
     _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
-from .contact import (AutoGrid, BruteForce, CenterGrid, Contacts, HierarchicalGrid, OverlapGrid,
-                      build_grid, find_contacts)
+from .contact import (
+    AutoGrid,
+    BruteForce,
+    CenterGrid,
+    Contacts,
+    HierarchicalGrid,
+    OverlapGrid,
+    build_grid,
+    find_contacts,
+)
 
 __version__ = "0.1.0"
 
@@ -26,8 +34,7 @@ from .triggers import Periodic, PeriodicTime, Trigger
 
 __all__ += ["ContactForces", "Material", "Periodic", "PeriodicTime", "Simulation",
             "SimulationError", "Stress", "Trigger", "WallForces", "WriterError", "scenes"]
-from .io import (CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene,
-                 save_checkpoint)
+from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint
 
 __all__ += ["CheckpointWriter", "LogWriter", "VTKWriter", "load_checkpoint", "load_scene",
             "save_checkpoint"]

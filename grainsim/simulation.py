@@ -36,8 +36,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -45,16 +46,30 @@ from .contact import GRIDS, find_contacts
 from .contact.layout import cell_keys_active
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
-from .observables import (ContactForces, Stress, WallForces, contact_stress, kinetic_stress,
-                          segment_fraction_inside, validate_region)
-from .physics.contact_models import (MODELS, PAIR_FORCE, PAIR_RATIO, empty_pair_result,
-                                     pair_elastic_energy, pair_forces)
+from .observables import (
+    ContactForces,
+    Stress,
+    WallForces,
+    contact_stress,
+    kinetic_stress,
+    segment_fraction_inside,
+    validate_region,
+)
+from .physics.contact_models import (
+    MODELS,
+    PAIR_FORCE,
+    PAIR_RATIO,
+    empty_pair_result,
+    pair_elastic_energy,
+    pair_forces,
+)
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables
 from .physics.timestep import default_time_step
 from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
-from .threads import threads as thread_count, validate_threads
+from .threads import threads as thread_count
+from .threads import validate_threads
 from .triggers import Periodic, Trigger
 
 __all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORMAT",
@@ -128,7 +143,7 @@ class WriterEntry:
         Step count at which it last ran in this process.
     """
 
-    writer: Callable[["Simulation"], Any]
+    writer: Callable[[Simulation], Any]
     trigger: Trigger
     last_step: int | None = None
 
@@ -150,7 +165,7 @@ class _StepBuffers:
     half_omegas: np.ndarray
 
     @classmethod
-    def empty(cls, n: int, walls: int) -> "_StepBuffers":
+    def empty(cls, n: int, walls: int) -> _StepBuffers:
         vectors = [np.empty((n, 3)) for _ in range(5)]
         return cls(*vectors, np.empty(n, np.bool_), np.empty((n, walls, 3)),
                    np.empty(n, np.bool_), np.empty((n, 3)), np.empty((n, 3)))
@@ -285,7 +300,8 @@ class Simulation:
 
         materials = self._materials(material)
         if wall_material is not None and not isinstance(wall_material, Material):
-            raise ValueError(f"wall_material must be a Material, got {type(wall_material).__name__}")
+            raise ValueError(f"wall_material must be a Material, got "
+                             f"{type(wall_material).__name__}")
         type_of = self._types_of(types, n, len(materials))
         if model == "linear":
             for k, mat in enumerate(materials + ([wall_material] if wall_material else [])):
@@ -374,7 +390,7 @@ class Simulation:
     # ---- construction helpers -------------------------------------------------------
     @classmethod
     def from_arrays(cls, positions: Any, radii: Any, velocities: Any = None,
-                    angular_velocities: Any = None, **options: Any) -> "Simulation":
+                    angular_velocities: Any = None, **options: Any) -> Simulation:
         """Build a simulation from arrays (see :class:`Simulation` for every option)."""
         return cls(positions, radii, velocities=velocities,
                    angular_velocities=angular_velocities, **options)
@@ -527,7 +543,7 @@ class Simulation:
             state[f"seconds_{phase}"] = float(self.timings.get(phase, 0.0))
         return state
 
-    def load_state_dict(self, state: Mapping[str, Any]) -> "Simulation":
+    def load_state_dict(self, state: Mapping[str, Any]) -> Simulation:
         """Put this simulation in a state from :meth:`state_dict`; returns ``self``.
 
         The simulation must have the same particles (radii and types), walls,
@@ -589,7 +605,7 @@ class Simulation:
         return self
 
     @classmethod
-    def from_state_dict(cls, state: Mapping[str, Any], **config: Any) -> "Simulation":
+    def from_state_dict(cls, state: Mapping[str, Any], **config: Any) -> Simulation:
         """A new simulation in the state ``state`` (from :meth:`state_dict`).
 
         Parameters
@@ -828,7 +844,7 @@ class Simulation:
         return ContactForces(pairs, normal, force - normal, overlap, point, branch)
 
     def _wall_contacts(self) -> tuple[np.ndarray, np.ndarray]:
-        """Force of each wall on each particle (W, N, 3) and touching flags (W, N), internal order."""
+        """Force of each wall on each particle (W, N, 3), touching flags (W, N); internal order."""
         self._setup()
         n, walls = self.n, len(self.box.walls)
         forces = np.zeros((walls, n, 3))
@@ -982,8 +998,8 @@ class Simulation:
                 "contacts": int(len(self.contacts()[0])), "dt": self.dt, "skin": self.skin}
 
     # ---- writers ----------------------------------------------------------------------
-    def add_writer(self, writer: Callable[["Simulation"], Any],
-                   trigger: Trigger | int = 1) -> Callable[["Simulation"], Any]:
+    def add_writer(self, writer: Callable[[Simulation], Any],
+                   trigger: Trigger | int = 1) -> Callable[[Simulation], Any]:
         """Run ``writer(sim)`` after every step at which ``trigger`` is active.
 
         Parameters
@@ -1015,7 +1031,7 @@ class Simulation:
         self._writers.append(WriterEntry(writer, trigger))
         return writer
 
-    def remove_writer(self, writer: Callable[["Simulation"], Any]) -> None:
+    def remove_writer(self, writer: Callable[[Simulation], Any]) -> None:
         """Detach ``writer`` (every entry of it).
 
         Raises
@@ -1062,7 +1078,7 @@ class Simulation:
             self.timings["writers"] += time.perf_counter() - t0
 
     # ---- the loop ---------------------------------------------------------------------
-    def run(self, steps: int) -> "Simulation":
+    def run(self, steps: int) -> Simulation:
         """Advance ``steps`` time steps, running the writers after each; returns ``self``.
 
         Raises

@@ -8,8 +8,8 @@ the caller's setting behind its back.  Results never depend on the count.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
 import numba
 

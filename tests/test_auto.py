@@ -3,13 +3,13 @@
 import numba
 import numpy as np
 import pytest
+from conftest import assert_same_contacts
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_hierarchical import particle_sets
 
 import grainsim
-from conftest import assert_same_contacts
 from grainsim.contact.auto import AutoGrid, choose_grid, estimate_grid_costs
-from test_hierarchical import particle_sets
 
 ESTIMATE_KEYS = {"cell_size", "entries", "cells", "candidates", "cost_ns"}
 

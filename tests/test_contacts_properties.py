@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from conftest import assert_same_contacts
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import grainsim
-from conftest import assert_same_contacts
 
 GRID_NAMES = ["center", "overlap"]
 

@@ -9,10 +9,10 @@ import tracemalloc
 import numba
 import numpy as np
 import pytest
+from conftest import assert_same_contacts
 from scipy.spatial import cKDTree
 
 import grainsim
-from conftest import assert_same_contacts
 
 GRID_NAMES = ["center", "overlap"]
 

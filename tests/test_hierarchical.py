@@ -5,11 +5,11 @@ import tracemalloc
 import numba
 import numpy as np
 import pytest
+from conftest import assert_same_contacts
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import grainsim
-from conftest import assert_same_contacts
 from grainsim.contact.hierarchical import HierarchicalGrid, plan_levels
 
 

@@ -1,11 +1,18 @@
 """The pair pass and the per-particle gather: order independence and the -0.0 rows."""
 
 import numpy as np
-
-from grainsim.physics.contact_models import (HERTZ, PAIR_COLUMNS, PAIR_RATIO, empty_pair_result,
-                                             pair_contact, pair_forces, touching_first)
-from grainsim.physics.materials import Material, pair_tables
 from numba import njit
+
+from grainsim.physics.contact_models import (
+    HERTZ,
+    PAIR_COLUMNS,
+    PAIR_RATIO,
+    empty_pair_result,
+    pair_contact,
+    pair_forces,
+    touching_first,
+)
+from grainsim.physics.materials import Material, pair_tables
 
 
 def _scene(n=400, seed=3):

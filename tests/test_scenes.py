@@ -8,8 +8,14 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.scenes import (SETTLE_WALLS, jittered_lattice, lattice_shape, lattice_spacing,
-                             separated_lattice, settle_particles)
+from grainsim.scenes import (
+    SETTLE_WALLS,
+    jittered_lattice,
+    lattice_shape,
+    lattice_spacing,
+    separated_lattice,
+    settle_particles,
+)
 
 
 def test_settle_particles_are_separated_and_inside():

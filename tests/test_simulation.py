@@ -83,7 +83,7 @@ def test_determinism_across_grid_skin_threads_reordering(deterministic_runs):
     assert np.count_nonzero(np.abs(ref["history"]).sum(axis=1) > 0) > 1000
     assert np.abs(ref["wall"]).sum() > 0
     assert sim.rebuilds > 5 and sim.reorders >= 2
-    for snap, other in others:
+    for snap, _ in others:
         same_bits(ref, snap)
     skin0 = deterministic_runs[("center", 0.0, 2, 3)][1]
     assert skin0.rebuilds == skin0.step_count + 1

@@ -75,7 +75,8 @@ def test_the_state_is_demanding(reference):
     middle, _ = reference
     assert middle["reorders"] >= 1
     assert not np.array_equal(middle["internal_order"], np.arange(len(middle["ids"])))
-    assert np.count_nonzero(np.linalg.norm(middle["pair_springs"], axis=1)) >= 300  # one per particle
+    sliding = np.count_nonzero(np.linalg.norm(middle["pair_springs"], axis=1))
+    assert sliding >= 300  # about one sliding contact per particle
     assert np.abs(middle["wall_springs"]).max() > 0
 
 

@@ -12,8 +12,8 @@ import grainsim
 from grainsim.cli import main
 from grainsim.contact import CenterGrid, find_contacts
 from grainsim.contact import find as contact_find
-from grainsim.study import COLUMNS, ContactMismatchError, SweepOptions, expand_cases, run_sweep
 from grainsim.packing import cube_side, random_radii
+from grainsim.study import COLUMNS, ContactMismatchError, SweepOptions, expand_cases, run_sweep
 from grainsim.study.cases import SETTLE_OVERLAP_TOLERANCE
 from grainsim.study.measure import initial_state, run_case
 from grainsim.study.placement import settle_packing

@@ -39,8 +39,7 @@ from .grid import CellGrid
 from .layout import GridLayout, cell_coordinate, cell_keys, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
-from .validation import (bounding_box, validate_cell_size, validate_margin,
-                         validate_particles)
+from .validation import bounding_box, validate_cell_size, validate_margin, validate_particles
 
 #: Particles per parallel work chunk of the search (fixed, so results do not
 #: depend on the thread count).

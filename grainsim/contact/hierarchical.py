@@ -53,17 +53,26 @@ References
 from __future__ import annotations
 
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
 from .center import gather_sorted
 from .grid import Grid
-from .hierarchical_plan import (COST_WEIGHTS, MAX_LEVELS, SAFE_CELLS, LevelPlan,
-                                best_cells_per_entry, enlarged_cell_size,
-                                enlarged_cell_size_limit, plan_levels, validate_level_sizes,
-                                weights_array)
+from .hierarchical_plan import (
+    COST_WEIGHTS,
+    MAX_LEVELS,
+    SAFE_CELLS,
+    LevelPlan,
+    best_cells_per_entry,
+    enlarged_cell_size,
+    enlarged_cell_size_limit,
+    plan_levels,
+    validate_level_sizes,
+    weights_array,
+)
 from .hierarchical_search import chunk_order, cross_level_slack, search_levels
 from .layout import GridLayout, cell_key, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks

@@ -39,8 +39,7 @@ from .grid import CellGrid
 from .layout import GridLayout, key_of_cell, make_layout
 from .pairs import Contacts, PairBuffer, collect_pairs, empty_contacts, search_in_chunks
 from .sorting import count_runs, sort_by_key, use_dense_cells
-from .validation import (bounding_box, validate_cell_size, validate_margin,
-                         validate_particles)
+from .validation import bounding_box, validate_cell_size, validate_margin, validate_particles
 
 #: Cap on the number of stored entries (cell, particle).  Each entry costs about
 #: 40 bytes while the grid is built, so the cap keeps a build under ~10 GiB; a

@@ -11,8 +11,9 @@ into the canonical, sorted :class:`Contacts`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -99,7 +100,7 @@ class PairBuffer:
 
     @classmethod
     def allocate(cls, capacity: np.ndarray, spare: int = 0,
-                 chunks: np.ndarray | None = None) -> "PairBuffer":
+                 chunks: np.ndarray | None = None) -> PairBuffer:
         """Slices of ``capacity`` pairs per chunk, back to back, then ``spare`` free slots."""
         capacity = np.asarray(capacity, dtype=np.int64).copy()
         start = np.zeros(capacity.shape[0], dtype=np.int64)

@@ -10,12 +10,17 @@
 - :mod:`~grainsim.io.demo` — the built-in demo behind ``grainsim demo``
 """
 
-from .checkpoint import (Checkpoint, CheckpointWriter, load_checkpoint, read_checkpoint,
-                         save_checkpoint)
+from .checkpoint import (
+                         Checkpoint,
+                         CheckpointWriter,
+                         load_checkpoint,
+                         read_checkpoint,
+                         save_checkpoint,
+)
 from .errors import SceneError
-from .particles_file import ParticleData, load_particles, save_particles
 from .log import LogWriter
-from .runner import RunResult, Runner, resume_run, run_scene
+from .particles_file import ParticleData, load_particles, save_particles
+from .runner import Runner, RunResult, resume_run, run_scene
 from .scene import Scene, load_scene, parse_scene, read_scene
 from .vtk import VTKWriter
 

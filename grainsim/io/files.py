@@ -9,9 +9,9 @@ destination, so a reader sees either the previous file or the new one.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 __all__ = ["atomic_path"]
 

@@ -23,8 +23,9 @@ from __future__ import annotations
 import io
 import math
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..simulation import PHASES, Simulation
 

@@ -38,11 +38,12 @@ import numba
 from tqdm import tqdm
 
 from ..simulation import PHASES, Simulation
-from ..threads import max_threads, threads as thread_count
+from ..threads import max_threads
+from ..threads import threads as thread_count
 from ..triggers import Periodic
 from .checkpoint import CheckpointWriter, read_checkpoint
-from .log import LogWriter, timing_summary
 from .errors import SceneError
+from .log import LogWriter, timing_summary
 from .scene import Scene, read_scene
 from .vtk import VTKWriter
 

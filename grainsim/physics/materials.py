@@ -41,8 +41,8 @@ same formulas with ``R* = R_i`` and ``m* = m_i`` (``src/fix_wall_gran.cpp``,
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

@@ -18,8 +18,8 @@ A particle whose centre crosses an open face leaves the simulation (see
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 import numpy as np
 from numba import njit, prange
@@ -50,7 +50,7 @@ class Box:
     walls: tuple[str, ...]
 
     @classmethod
-    def make(cls, box, walls: Iterable[str]) -> "Box":
+    def make(cls, box, walls: Iterable[str]) -> Box:
         """Validate ``box = (lo, hi)`` and ``walls`` (names from :data:`FACES`)."""
         try:
             lo, hi = box

@@ -14,7 +14,7 @@ works, e.g. one started by ``dask-jobqueue`` on SLURM::
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from .cases import Case, GridVariant
 from .errors import CaseFailedError

@@ -20,9 +20,8 @@ from ..contact.touch import touching
 from ..threads import max_threads
 from ..threads import threads as numba_threads
 from . import engine
-from .cases import Case, GridVariant
+from .cases import SETTLE_OVERLAP_TOLERANCE, Case, GridVariant
 from .placement import overlapping_packing, settle_packing
-from .cases import SETTLE_OVERLAP_TOLERANCE
 
 #: Phases timed per case, each in its ``<phase>_s`` column: the engine's
 #: (:data:`grainsim.study.engine.ENGINE_PHASES`, from :data:`grainsim.simulation.PHASES`).

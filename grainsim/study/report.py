@@ -110,7 +110,7 @@ def winners(rows: list[dict]) -> str:
     lines = [f"Speed-up = time per step of `center` (1-Particle:1-Cell) / time per step of "
              f"`{fast}` (1-Particle:N-Cells); above 1 the overlap grid wins."]
     for (reading, distribution), items in sorted(groups.items()):
-        def where(sel):
+        def where(sel, reading=reading, items=items):
             return ", ".join(f"{c['ratio']:.3g}" if reading == "ratio" else
                              f"({1e3 * c['rmin_m']:.3g}, {1e3 * c['rmax_m']:.3g})"
                              for c, s in items if sel(s)) or "none"

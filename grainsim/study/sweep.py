@@ -8,14 +8,22 @@ appended to ``results.csv`` as each case finishes.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from tqdm import tqdm
 
-from .cases import (Case, GridVariant, SweepOptions, check_memory, check_particle_memory,
-                    expand_cases, grid_variants, validate_options)
+from .cases import (
+    Case,
+    GridVariant,
+    SweepOptions,
+    check_memory,
+    check_particle_memory,
+    expand_cases,
+    grid_variants,
+    validate_options,
+)
 from .errors import CaseFailedError, ContactMismatchError
 from .measure import run_case
 from .results import append_rows, parse_row, read_rows
