@@ -897,8 +897,9 @@ class Simulation:
         for w in range(len(walls)):
             axis = self._wall_axis[w]
             centre[w, axis] = hi[axis] if self._wall_upper[w] else lo[axis]
-            on_wall = -forces[w][order]
-            force[w] = on_wall.sum(axis=0)
+            on_particles = forces[w][order]
+            force[w] = -on_particles.sum(axis=0)
+            on_wall = -on_particles
             arm = self._wall_points(w)[order] - centre[w]
             torque[w] = np.cross(arm, on_wall).sum(axis=0)
         counts = np.empty(self.n, np.int64)
