@@ -15,8 +15,9 @@ to ``l_c``, and
     sigma = (1 / V) sum_c w_c f_c (x) l_c + (1 / V) sum_p m_p v'_p (x) v'_p
 
 where ``w_c`` is the fraction of the branch segment inside the averaging
-region (1 for the whole box) and ``v'_p`` a particle's velocity relative to
-the region's mass-weighted mean velocity.  Weighting by the segment fraction
+region (1 for the whole box; a region is half-open, ``lo <= x < hi``) and
+``v'_p`` a particle's velocity relative to the region's mass-weighted mean
+velocity.  Weighting by the segment fraction
 is the exact volume average of the contact stress field over a box-shaped
 region (a top-hat coarse graining, Goldhirsch 2010, Granular Matter 12:239),
 so thin regions, such as a slab at the floor, come out right.
@@ -116,8 +117,8 @@ class Stress:
         not symmetric while tangential forces or rotation matter).
     kinetic : (3, 3) float64
         ``(1/V) sum_p m_p v'_p (x) v'_p`` over the active particles whose
-        centre lies in the region, with velocities relative to their
-        mass-weighted mean.
+        centre lies in the region (``lo <= x < hi``), with velocities relative
+        to their mass-weighted mean.
     volume : float
         ``V``, the region's volume (m^3).
     region : (2, 3) float64
@@ -163,7 +164,8 @@ def validate_region(region, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarra
     return bounds
 
 
-def segment_fraction_inside(start: np.ndarray, end: np.ndarray, region: np.ndarray) -> np.ndarray:
+def segment_fraction_inside(start: np.ndarray, end: np.ndarray, region: np.ndarray,
+                            closed_upper: bool = False) -> np.ndarray:
     """Fraction of each segment ``start -> end`` that lies inside an axis-aligned box.
 
     Parameters
@@ -171,7 +173,11 @@ def segment_fraction_inside(start: np.ndarray, end: np.ndarray, region: np.ndarr
     start, end : (K, 3) float64
         Segment end points.
     region : (2, 3) float64
-        ``(lo, hi)``, closed.
+        ``(lo, hi)``, half-open ``lo <= x < hi`` (closed with ``closed_upper``).
+        This matters only for a segment lying in a face of the region: it is
+        counted in exactly one of two regions that share that face.
+    closed_upper : bool
+        Count the upper faces as inside (for the whole simulation box).
 
     Returns
     -------
@@ -195,10 +201,10 @@ def segment_fraction_inside(start: np.ndarray, end: np.ndarray, region: np.ndarr
         with np.errstate(divide="ignore", invalid="ignore"):
             ta = (lo[axis] - a) / da
             tb = (hi[axis] - a) / da
-        enter = np.where(moving, np.minimum(ta, tb), np.where((a >= lo[axis]) & (a <= hi[axis]),
-                                                               -np.inf, np.inf))
-        leave = np.where(moving, np.maximum(ta, tb), np.where((a >= lo[axis]) & (a <= hi[axis]),
-                                                               np.inf, -np.inf))
+        # A segment that does not move along this axis is inside for all t or for none.
+        within = (a >= lo[axis]) & ((a <= hi[axis]) if closed_upper else (a < hi[axis]))
+        enter = np.where(moving, np.minimum(ta, tb), np.where(within, -np.inf, np.inf))
+        leave = np.where(moving, np.maximum(ta, tb), np.where(within, np.inf, -np.inf))
         t0 = np.maximum(t0, enter)
         t1 = np.minimum(t1, leave)
     return np.clip(t1 - t0, 0.0, 1.0)

@@ -184,6 +184,31 @@ def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
     return np.ascontiguousarray(array)
 
 
+def _state_integer(state: Mapping[str, Any], key: str) -> int:
+    """``state[key]`` as an int >= 0 (a Python or NumPy integer, or a 0-d integer array)."""
+    value = state[key]
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 0:
+        raise ValueError(f"state[{key!r}] must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _state_float(state: Mapping[str, Any], key: str) -> float:
+    """``state[key]`` as a finite float (a real number or a 0-d real array, not a bool)."""
+    value = state[key]
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                     np.floating)):
+        raise ValueError(f"state[{key!r}] must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"state[{key!r}] is not finite: {value!r}")
+    return value
+
+
 #: Keys of a state dict: name -> (dtype kind, shape with N, M, W for particles,
 #: pairs and walls; () for a scalar).
 _STATE_ARRAYS = {
@@ -559,7 +584,7 @@ class Simulation:
             are not valid sorted stable-id pairs, or radii, types, ``dt`` or
             ``skin`` that differ from this simulation's.
         """
-        arrays = self._validated_state(state)
+        arrays, scalars = self._validated_state(state)
         n = self.n
         order = arrays["internal_order"]
         index = np.empty(n, np.int64)
@@ -594,12 +619,12 @@ class Simulation:
         self._history_buffers = [pl.history, np.empty((0, 3))]
         self._history_current = 0
         self._ready = True
-        self.time = float(state["time"])
-        self.step_count = int(state["step_count"])
-        self.rebuilds = int(state["rebuilds"])
-        self.reorders = int(state["reorders"])
-        self.left = int(state["left"])
-        self.timings = {phase: float(state[f"seconds_{phase}"]) for phase in PHASES}
+        self.time = scalars["time"]
+        self.step_count = scalars["step_count"]
+        self.rebuilds = scalars["rebuilds"]
+        self.reorders = scalars["reorders"]
+        self.left = scalars["left"]
+        self.timings = {phase: scalars[f"seconds_{phase}"] for phase in PHASES}
         for entry in self._writers:
             entry.last_step = None
         return self
@@ -629,8 +654,8 @@ class Simulation:
             if key not in state:
                 raise ValueError(f"state lacks the key {key!r}")
         options = dict(config)
-        options.setdefault("dt", state["dt"])
-        options.setdefault("skin", state["skin"])
+        options.setdefault("dt", _state_float(state, "dt"))
+        options.setdefault("skin", _state_float(state, "skin"))
         for name in ("positions", "radii", "velocities", "angular_velocities", "types"):
             if name in options:
                 raise ValueError(f"{name} comes from the state; do not pass it in config")
@@ -651,8 +676,12 @@ class Simulation:
             raise ValueError(f"unknown configuration keys {sorted(options)}")
         return sim.load_state_dict(state)
 
-    def _validated_state(self, state: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        """Check every key of a state dict; the arrays, converted (nothing is changed)."""
+    def _validated_state(self, state: Mapping[str, Any]
+                         ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Check every key of a state dict; its arrays and scalars, converted.
+
+        Nothing in the simulation is changed here.
+        """
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
                              f"{type(state).__name__}")
@@ -662,23 +691,18 @@ class Simulation:
         unknown = sorted(set(state) - set(STATE_KEYS))
         if unknown:
             raise ValueError(f"state has unknown key {unknown[0]!r}")
-        if state["format"] != STATE_FORMAT:
-            raise ValueError(f"state['format'] = {state['format']!r}; this grainsim reads "
+        scalars = {key: _state_integer(state, key) for key in _STATE_INTEGERS}
+        scalars.update({key: _state_float(state, key) for key in _STATE_FLOATS})
+        if scalars["format"] != STATE_FORMAT:
+            raise ValueError(f"state['format'] = {scalars['format']!r}; this grainsim reads "
                              f"state format {STATE_FORMAT}")
-        for key in _STATE_INTEGERS:
-            value = state[key]
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise ValueError(f"state[{key!r}] must be an integer >= 0, got {value!r}")
-        for key in _STATE_FLOATS:
-            try:
-                value = float(state[key])
-            except (TypeError, ValueError):
-                raise ValueError(f"state[{key!r}] must be a number, got {state[key]!r}") from None
-            if not math.isfinite(value):
-                raise ValueError(f"state[{key!r}] is not finite: {value!r}")
+        if scalars["left"] > self.n:
+            raise ValueError(f"state['left'] = {scalars['left']} exceeds the {self.n} particles")
+        if scalars["time"] < 0.0:
+            raise ValueError(f"state['time'] = {scalars['time']!r} is negative")
         for key, mine in (("dt", self.dt), ("skin", self.skin)):
-            if float(state[key]) != mine:
-                raise ValueError(f"state[{key!r}] = {float(state[key])!r} differs from this "
+            if scalars[key] != mine:
+                raise ValueError(f"state[{key!r}] = {scalars[key]!r} differs from this "
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
         sizes = {"N": self.n, "W": len(self.box.walls)}
@@ -688,6 +712,11 @@ class Simulation:
             if not isinstance(value, np.ndarray):
                 raise ValueError(f"state[{key!r}] must be a NumPy array, got "
                                  f"{type(value).__name__}")
+            # A plain array in native byte order: no mask hides a value from the checks,
+            # and the kernels get the layout they were compiled for.
+            value = np.asarray(value)
+            if not value.dtype.isnative:
+                value = value.astype(value.dtype.newbyteorder("="))
             if value.dtype.kind != kind or (kind != "b" and value.dtype.itemsize != 8):
                 wanted = {"i": "int64", "f": "float64", "b": "bool"}[kind]
                 raise ValueError(f"state[{key!r}] has dtype {value.dtype}, needs {wanted}")
@@ -716,7 +745,7 @@ class Simulation:
             key = pairs[:, 0] * self.n + pairs[:, 1]
             if np.any(np.diff(key) <= 0):
                 raise ValueError("state['pairs'] rows must be unique and sorted by (i, j)")
-        return arrays
+        return arrays, scalars
 
     # ---- public state (input order) -------------------------------------------------
     def _stable(self, internal: np.ndarray) -> np.ndarray:
@@ -914,7 +943,10 @@ class Simulation:
         and particle–wall contact counts with the fraction of its branch
         segment (centre to centre, or wall contact point to centre) inside the
         region, which makes the result the exact average of the contact stress
-        over the region; see :mod:`grainsim.observables`.
+        over the region; see :mod:`grainsim.observables`.  A region is
+        half-open, ``lo <= x < hi``, so regions that tile the box split every
+        contact and particle once (``sum sigma_k V_k = sigma V``); the box
+        itself (``region=None``) is closed.
 
         Parameters
         ----------
@@ -933,23 +965,24 @@ class Simulation:
             When ``region`` is not a pair of finite 3-vectors with ``lo < hi``.
         """
         bounds = validate_region(region, self.box.lo, self.box.hi)
+        closed = region is None  # the box's upper faces belong to it; a region's do not
         volume = float(np.prod(bounds[1] - bounds[0]))
         pairs = self.contact_forces()
-        index = self._internal_index()
-        first = index[pairs.pairs[:, 0]] if len(pairs) else np.empty(0, np.int64)
-        weights = segment_fraction_inside(self._x[first] - pairs.branch, self._x[first],
-                                          bounds)
+        # Everything in stable-id order, so the sums do not depend on the internal order.
+        order = self._internal_index()
+        x = self._x[order]
+        weights = segment_fraction_inside(x[pairs.pairs[:, 1]], x[pairs.pairs[:, 0]], bounds,
+                                          closed_upper=closed)
         sigma = contact_stress(pairs.force, pairs.branch, weights, volume)
         forces, touch = self._wall_contacts()
         for w in range(len(self.box.walls)):
-            rows = np.flatnonzero(touch[w])
-            points = self._wall_points(w)[rows]
-            branch = self._x[rows] - points
-            weights = segment_fraction_inside(points, self._x[rows], bounds)
-            sigma = sigma + contact_stress(forces[w][rows], branch, weights, volume)
-        order = self._internal_index()
-        x = self._x[order]
-        inside = self._active[order] & np.all((x >= bounds[0]) & (x <= bounds[1]), axis=1)
+            rows = np.flatnonzero(touch[w][order])
+            points = self._wall_points(w)[order][rows]
+            weights = segment_fraction_inside(points, x[rows], bounds, closed_upper=closed)
+            sigma = sigma + contact_stress(forces[w][order][rows], x[rows] - points, weights,
+                                           volume)
+        upper = (x <= bounds[1]) if closed else (x < bounds[1])
+        inside = self._active[order] & np.all((x >= bounds[0]) & upper, axis=1)
         kinetic = kinetic_stress(self._mass[order][inside], self._v[order][inside], volume)
         return Stress(sigma, kinetic, volume, bounds)
 
@@ -1068,13 +1101,13 @@ class Simulation:
             for entry in self._writers:
                 if entry.last_step == step or not (force or entry.trigger.active(step)):
                     continue
-                entry.last_step = step
                 try:
                     entry.writer(self)
                 except Exception as error:
                     raise WriterError(f"writer {entry.writer!r} raised at step {step}: "
                                       f"{error}; the simulation keeps the state of step "
                                       f"{step}", step, entry.writer) from error
+                entry.last_step = step
         finally:
             self.timings["writers"] += time.perf_counter() - t0
 

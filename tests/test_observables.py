@@ -158,3 +158,20 @@ def test_segment_fraction_on_edges_and_axis_parallel_segments():
     start = np.array([[0.5, 0.5, -1.0], [0.5, 2.0, 0.0], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
     end = np.array([[0.5, 0.5, 3.0], [0.5, 2.0, 1.0], [1.0, 1.0, 1.0], [0.5, 0.5, 0.5]])
     np.testing.assert_allclose(segment_fraction_inside(start, end, box), [0.25, 0.0, 1.0, 1.0])
+
+
+def test_regions_that_tile_the_box_add_up_to_the_box(bed_at_rest):
+    """Split through a particle's centre: every contact and particle is counted once."""
+    sim, hi = bed_at_rest
+    cut = sim.positions[0]
+    whole = sim.stress()
+    for axis in range(3):
+        upper = hi.copy()
+        upper[axis] = cut[axis]
+        lower = np.zeros(3)
+        lower[axis] = cut[axis]
+        parts = [sim.stress(((0.0, 0.0, 0.0), upper)), sim.stress((lower, hi))]
+        for name in ("contact", "kinetic"):
+            total = sum(getattr(p, name) * p.volume for p in parts)
+            np.testing.assert_allclose(total, getattr(whole, name) * whole.volume,
+                                       rtol=1e-9, atol=1e-12 * np.abs(whole.contact).max())

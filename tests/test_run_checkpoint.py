@@ -262,3 +262,18 @@ def test_demo_runs_end_to_end(tmp_path, capsys):
     assert check_outputs_readable(tmp_path / "demo") > 0
     assert (tmp_path / "demo" / "checkpoint.npz").exists()
     print(f"demo took {elapsed:.1f} s")
+
+
+def test_the_last_checkpoint_holds_the_last_outputs(tmp_path):
+    """Last step a multiple of the checkpoint interval only: the outputs still come first."""
+    scene = make_scene(tmp_path, (3, 3, 3), steps=60, vtk_every=25, log_every=7)
+    result = run_scene(scene, directory=tmp_path / "out", quiet=True, checkpoint_every=30)
+    log = (tmp_path / "out" / "log.csv").read_text()
+    saved = read_checkpoint(result.checkpoint).runner
+    assert saved["log"] == log
+    assert [s for _, s in saved["vtk_entries"]] == [0, 25, 50, 60]
+    # Resuming a finished run runs nothing and writes nothing again.
+    again = resume_run(result.checkpoint, quiet=True)
+    assert again.steps_run == 0
+    assert (tmp_path / "out" / "log.csv").read_text() == log
+    assert [int(r["step"]) for r in csv.DictReader(log.splitlines())][-2:] == [56, 60]

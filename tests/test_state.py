@@ -232,3 +232,29 @@ def test_inactive_particles_survive_a_state_round_trip():
     assert sim.left == 1 and not sim.active[0] and sim.positions[0, 2] > 0.01
     again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
     assert_same(again.run(10), sim.run(10))
+
+
+def test_a_state_saved_with_numpy_and_loaded_back(tmp_path, reference):
+    """np.savez / np.load turn scalars into 0-d arrays; such a state still loads."""
+    middle, straight = reference
+    np.savez(tmp_path / "state.npz", **middle)
+    with np.load(tmp_path / "state.npz") as archive:
+        loaded = dict(archive)
+    sim = grainsim.Simulation.from_state_dict(loaded, **make_sim().config()).run(40)
+    assert_same(sim, straight)
+
+
+def test_foreign_byte_order_and_masked_arrays(reference):
+    middle, straight = reference
+    swapped = {k: (v.astype(v.dtype.newbyteorder(">")) if isinstance(v, np.ndarray) else v)
+               for k, v in middle.items()}
+    sim = grainsim.Simulation.from_state_dict(swapped, **make_sim().config()).run(40)
+    assert_same(sim, straight)
+    hidden = np.ma.masked_invalid(np.where(np.arange(448)[:, None] == 3, np.nan,
+                                           middle["velocities"]))
+    with pytest.raises(ValueError, match=r"state\['velocities'\] holds non-finite"):
+        make_sim().load_state_dict(dict(middle, velocities=hidden))
+    for key, value in (("format", np.array([1, 1])), ("time", True), ("time", "0.1"),
+                       ("left", 10_000)):
+        with pytest.raises(ValueError, match=rf"state\['{key}'\]"):
+            make_sim().load_state_dict(dict(middle, **{key: value}))

@@ -171,7 +171,7 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
     state.update({k[len("state_"):]: v for k, v in data.items() if k.startswith("state_")})
     try:
         sim = Simulation.from_state_dict(state, **_config_from_json(meta["config"]))
-    except ValueError as error:
+    except (KeyError, TypeError, ValueError) as error:
         raise SceneError(f"the checkpoint's state is refused: {error}", path=path) from None
     scene = None
     if meta.get("scene_toml") is not None:

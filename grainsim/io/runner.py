@@ -153,13 +153,19 @@ class Runner:
                 "checkpoint_every": self.checkpoint_every}
 
     def _writers(self) -> list[tuple[Any, Periodic]]:
-        """This run's writers and triggers, in the order they run at a step."""
+        """This run's writers and triggers, in the order they run at a step.
+
+        The triggers leave out the last step: there every writer runs once, in
+        this order, from :meth:`run` (so the last checkpoint holds the last
+        log row even when only the checkpoint interval divides the step count).
+        """
         writers: list[tuple[Any, Periodic]] = []
         if self.vtk is not None:
-            writers.append((self.vtk, Periodic(self.vtk_every)))
-        writers.append((self.log, Periodic(self.log_every)))
+            writers.append((self.vtk, _BeforeLast(self.vtk_every, self.total_steps)))
+        writers.append((self.log, _BeforeLast(self.log_every, self.total_steps)))
         if self.checkpoint_every:
-            writers.append((self.checkpoint, Periodic(self.checkpoint_every)))
+            writers.append((self.checkpoint,
+                            _BeforeLast(self.checkpoint_every, self.total_steps)))
         return writers
 
     # ---- signals ---------------------------------------------------------------------
@@ -198,16 +204,18 @@ class Runner:
         if self.vtk is not None:
             self.vtk.entries = [e for e in self.vtk.entries if e[1] <= start_step]
         writers = self._writers()
-        for writer, trigger in writers:
-            sim.add_writer(writer, trigger)
         phase_start = dict(sim.timings)
-        previous = self._install_handlers()
-        bar = tqdm(total=self.total_steps, initial=start_step, unit="step", desc="grainsim",
-                   disable=self.quiet, file=self.stream or sys.stderr, dynamic_ncols=True,
-                   mininterval=0.5, smoothing=0.1)
+        previous: dict[int, Any] = {}
+        bar = None
         status = "completed"
         loop_start = time.perf_counter()
         try:
+            for writer, trigger in writers:
+                sim.add_writer(writer, trigger)
+            previous = self._install_handlers()
+            bar = tqdm(total=self.total_steps, initial=start_step, unit="step",
+                       desc="grainsim", disable=self.quiet, file=self.stream or sys.stderr,
+                       dynamic_ncols=True, mininterval=0.5, smoothing=0.1)
             if start_step == 0:
                 sim.fire_writers(force=True)
             chunk = 1
@@ -224,7 +232,8 @@ class Runner:
                 if self._interrupted:
                     break
             if sim.step_count == self.total_steps:
-                sim.fire_writers(force=True)  # the last step, for writers not run at it
+                if sim.step_count > start_step or start_step == 0:
+                    sim.fire_writers(force=True)  # the last step's outputs, once
             else:
                 status = "interrupted"
                 if self.checkpoint.last_step != sim.step_count:
@@ -232,11 +241,14 @@ class Runner:
                     self.checkpoint(sim)
                     sim.timings["writers"] += time.perf_counter() - t0
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
+            attached = {id(entry.writer) for entry in sim.writers}
             for writer, _ in writers:
-                sim.remove_writer(writer)
+                if id(writer) in attached:
+                    sim.remove_writer(writer)
         loop_seconds = time.perf_counter() - loop_start
         steps_run = sim.step_count - start_step
         summary = timing_summary(
@@ -259,6 +271,17 @@ class Runner:
                 "Contacts": len(pairs),
                 "Coordination": f"{sim.coordination_number():.4g}",
                 "Particles left": sim.left}
+
+
+class _BeforeLast(Periodic):
+    """:class:`Periodic`, but never at step ``last`` (the runner writes that step itself)."""
+
+    def __init__(self, every: int, last: int) -> None:
+        super().__init__(every)
+        self.last = last
+
+    def active(self, step: int) -> bool:
+        return step != self.last and super().active(step)
 
 
 def _scene_threads(threads: int | None, scene: Scene) -> int | None:
