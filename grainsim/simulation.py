@@ -55,6 +55,7 @@ from .observables import (
     segment_fraction_inside,
     validate_region,
 )
+from .outlets import Outlet, Removed, mark_inside
 from .physics.contact_models import (
     MODELS,
     PAIR_FORCE,
@@ -218,6 +219,8 @@ _STATE_ARRAYS = {
     "torques": ("f", ("N", 3)), "wall_springs": ("f", ("N", "W", 3)),
     "pairs": ("i", ("M", 2)), "pair_springs": ("f", ("M", 3)),
     "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
+    "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)),
+    "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
 }
 _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
@@ -297,16 +300,16 @@ class Simulation:
                  skin: float | None = None, dt: float | None = None,
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
-                 reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None
-                 ) -> None:
+                 reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
+                 outlets: Sequence[Outlet] = ()) -> None:
         self._construct(positions, radii, velocities, angular_velocities, box, walls,
                         material, types, wall_material, model, grid, cell_size, skin, dt,
-                        gravity, max_overlap, reorder_every, threads)
+                        gravity, max_overlap, reorder_every, threads, outlets)
         self._check_placement()
 
     def _construct(self, positions, radii, velocities, angular_velocities, box, walls,
                    material, types, wall_material, model, grid, cell_size, skin, dt, gravity,
-                   max_overlap, reorder_every, threads) -> None:
+                   max_overlap, reorder_every, threads, outlets) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -351,6 +354,16 @@ class Simulation:
             raise ValueError(f"reorder_every must be an integer >= 0, got {reorder_every!r}")
         self.threads = validate_threads(threads)
         cell_size = validate_cell_size(cell_size)
+        if isinstance(outlets, Outlet):
+            outlets = [outlets]
+        try:
+            outlets = list(outlets)
+        except TypeError:
+            raise ValueError(f"outlets must be a sequence of grainsim.Outlet, got "
+                             f"{outlets!r}") from None
+        for k, outlet in enumerate(outlets):
+            if not isinstance(outlet, Outlet):
+                raise ValueError(f"outlets[{k}] is not a grainsim.Outlet: {outlet!r}")
 
         density = np.array([m.density for m in materials])[type_of]
         mass = 4.0 / 3.0 * math.pi * r ** 3 * density
@@ -404,6 +417,16 @@ class Simulation:
         self._history_current = 0
         self._writers: list[WriterEntry] = []
         self._ready = False
+        # Who left and when: step of removal (-1: present) and by what (-2: an open
+        # face, k >= 0: outlet k), internal order; totals per outlet.
+        self._removed_step = np.full(n, -1, np.int64)
+        self._removed_by = np.full(n, -1, np.int64)
+        self._outlets: list[Outlet] = []
+        self._outlet_names: list[str] = []
+        self._outlet_count = np.zeros(0, np.int64)
+        self._outlet_mass = np.zeros(0, np.float64)
+        for outlet in outlets:
+            self.add_outlet(outlet)
 
         self.time = 0.0
         self.step_count = 0
@@ -503,7 +526,8 @@ class Simulation:
                 "wall_material": self.wall_material, "model": self.model, "grid": self.grid,
                 "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
-                "reorder_every": self.reorder_every}
+                "reorder_every": self.reorder_every,
+                "outlets": [Outlet(**o.config()) for o in self._outlets]}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
@@ -561,6 +585,10 @@ class Simulation:
             "pair_springs": np.ascontiguousarray(pl.history[order]),
             "verlet_reference": self._stable(pl.reference),
             "internal_order": self._ids.copy(),
+            "removed_step": self._stable(self._removed_step),
+            "removed_by": self._stable(self._removed_by),
+            "outlet_counts": self._outlet_count.copy(),
+            "outlet_masses": self._outlet_mass.copy(),
             "time": float(self.time), "step_count": int(self.step_count),
             "rebuilds": int(self.rebuilds), "reorders": int(self.reorders),
             "left": int(self.left), "dt": float(self.dt), "skin": float(self.skin)}
@@ -602,6 +630,10 @@ class Simulation:
         self._f = np.ascontiguousarray(arrays["forces"][order])
         self._t = np.ascontiguousarray(arrays["torques"][order])
         self._active = np.ascontiguousarray(arrays["active"][order])
+        self._removed_step = np.ascontiguousarray(arrays["removed_step"][order])
+        self._removed_by = np.ascontiguousarray(arrays["removed_by"][order])
+        self._outlet_count = arrays["outlet_counts"].copy()
+        self._outlet_mass = arrays["outlet_masses"].copy()
         springs = np.ascontiguousarray(arrays["wall_springs"][order])
         self._wall_buf = springs
         self._wall_flag = np.ascontiguousarray(springs.reshape(n, -1).any(axis=1))
@@ -671,7 +703,7 @@ class Simulation:
                        options.pop("gravity", (0.0, 0.0, -9.81)),
                        options.pop("max_overlap", DEFAULT_MAX_OVERLAP),
                        options.pop("reorder_every", DEFAULT_REORDER_EVERY),
-                       options.pop("threads", None))
+                       options.pop("threads", None), options.pop("outlets", ()))
         if options:
             raise ValueError(f"unknown configuration keys {sorted(options)}")
         return sim.load_state_dict(state)
@@ -705,7 +737,7 @@ class Simulation:
                 raise ValueError(f"state[{key!r}] = {scalars[key]!r} differs from this "
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
-        sizes = {"N": self.n, "W": len(self.box.walls)}
+        sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets)}
         arrays: dict[str, np.ndarray] = {}
         for key, (kind, shape) in _STATE_ARRAYS.items():
             value = state[key]
@@ -735,6 +767,17 @@ class Simulation:
                              "with Simulation.from_state_dict")
         if not np.array_equal(arrays["types"], self.types):
             raise ValueError("state['types'] differ from this simulation's types")
+        removed_by, removed_step = arrays["removed_by"], arrays["removed_step"]
+        if np.any((removed_by < -2) | (removed_by >= len(self._outlets))):
+            raise ValueError(f"state['removed_by'] must hold -1 (present), -2 (an open face) "
+                             f"or an outlet index < {len(self._outlets)}")
+        if np.any((removed_by == -1) != (removed_step == -1)) or \
+                np.any(removed_step > scalars["step_count"]) or np.any(removed_step < -1):
+            raise ValueError("state['removed_step'] must be -1 exactly where removed_by is -1, "
+                             "else a step <= step_count")
+        if np.any(arrays["active"] != (removed_by == -1)):
+            raise ValueError("state['active'] disagrees with state['removed_by'] (a particle "
+                             "is present exactly when it was not removed)")
         order = arrays["internal_order"]
         if not np.array_equal(np.sort(order), np.arange(self.n)):
             raise ValueError("state['internal_order'] is not a permutation of 0 .. N-1")
@@ -1031,6 +1074,94 @@ class Simulation:
                 "candidate_pairs": len(self._pairs) if self._pairs is not None else 0,
                 "contacts": int(len(self.contacts()[0])), "dt": self.dt, "skin": self.skin}
 
+    # ---- outlets and removed particles ------------------------------------------------
+    def add_outlet(self, outlet: Outlet) -> Outlet:
+        """Attach an :class:`grainsim.Outlet`; from the next step on it removes particles.
+
+        Returns the outlet.  An outlet without a name is called ``outlet<k>``.
+
+        Raises
+        ------
+        ValueError
+            When ``outlet`` is not an Outlet or its name is taken.
+        """
+        if not isinstance(outlet, Outlet):
+            raise ValueError(f"not a grainsim.Outlet: {outlet!r}")
+        name = outlet.name or f"outlet{len(self._outlets)}"
+        if name in self._outlet_names:
+            raise ValueError(f"an outlet named {name!r} is already attached")
+        self._outlets.append(outlet)
+        self._outlet_names.append(name)
+        self._outlet_count = np.append(self._outlet_count, 0).astype(np.int64)
+        self._outlet_mass = np.append(self._outlet_mass, 0.0)
+        return outlet
+
+    @property
+    def outlets(self) -> tuple[tuple[str, Outlet], ...]:
+        """The attached outlets as ``(name, outlet)`` pairs, in the order attached."""
+        return tuple(zip(self._outlet_names, self._outlets))
+
+    def outlet_totals(self) -> dict[str, dict[str, float]]:
+        """Particles and mass each outlet has removed so far.
+
+        Returns
+        -------
+        dict
+            ``{name: {"count": int, "mass": float (kg)}}``, in the order attached.
+        """
+        return {name: {"count": int(self._outlet_count[k]), "mass": float(self._outlet_mass[k])}
+                for k, name in enumerate(self._outlet_names)}
+
+    def removed(self) -> Removed:
+        """Every particle that has left (open faces and outlets), with its final state.
+
+        Returns
+        -------
+        Removed
+            Sorted by stable id; see :class:`grainsim.outlets.Removed`.  Its
+            length plus :attr:`n_active` is :attr:`n`.
+        """
+        order = self._internal_index()
+        by = self._removed_by[order]
+        ids = np.flatnonzero(by != -1)
+        rows = order[ids]
+        steps = self._removed_step[rows]
+        where = []
+        for k, x in zip(by[ids], self._x[rows]):
+            if k >= 0:
+                where.append(self._outlet_names[k])
+            else:  # the open face it crossed
+                below, above = x < self.box.lo, x > self.box.hi
+                axis = int(np.flatnonzero(below | above)[0])
+                where.append("xyz"[axis] + ("-" if below[axis] else "+"))
+        return Removed(ids.astype(np.int64), steps, steps * self.dt, self._x[rows].copy(),
+                       self._v[rows].copy(), self._w[rows].copy(), self._radii[rows].copy(),
+                       self._mass[rows].copy(), tuple(where))
+
+    def _removals(self, positions: np.ndarray, active: np.ndarray, left: int
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Rows removed by this step's drift (open faces) and outlets (deactivated here).
+
+        Returns ``(rows, codes)`` in this step's internal order before any
+        reorder, or None when nobody left.
+        """
+        rows, codes = [], []
+        if left:
+            gone = np.flatnonzero(self._active & ~active)
+            rows.append(gone)
+            codes.append(np.full(len(gone), -2, np.int64))
+        if self._outlets:
+            inside = np.empty(self.n, np.bool_)
+            for k, outlet in enumerate(self._outlets):
+                if mark_inside(positions, active, outlet.lo, outlet.hi, inside):
+                    hit = np.flatnonzero(inside)
+                    active[hit] = False
+                    rows.append(hit)
+                    codes.append(np.full(len(hit), k, np.int64))
+        if not rows:
+            return None
+        return np.concatenate(rows), np.concatenate(codes)
+
     # ---- writers ----------------------------------------------------------------------
     def add_writer(self, writer: Callable[[Simulation], Any],
                    trigger: Trigger | int = 1) -> Callable[[Simulation], Any]:
@@ -1246,6 +1377,21 @@ class Simulation:
                                  self._inv_inertia, self._active, self.dt, self.box.lo,
                                  self.box.hi, self._open, self._pairs.reference, x2, vh, wh,
                                  active2)
+        removals = self._removals(x2, active2, left) if (left or self._outlets) else None
+        removed_step, removed_by = self._removed_step, self._removed_by
+        outlet_count, outlet_mass = self._outlet_count, self._outlet_mass
+        if removals is not None:
+            rows, codes = removals
+            removed_step, removed_by = removed_step.copy(), removed_by.copy()
+            removed_step[rows] = self.step_count + 1
+            removed_by[rows] = codes
+            outlet_count, outlet_mass = outlet_count.copy(), outlet_mass.copy()
+            for k in range(len(self._outlets)):
+                taken = rows[codes == k]
+                if taken.size:  # summed in stable-id order: independent of the layout
+                    outlet_count[k] += taken.size
+                    outlet_mass[k] += float(np.sum(self._mass[taken[np.argsort(
+                        self._ids[taken])]]))
         timings["integration"] += time.perf_counter() - t0
 
         ids, radii, mass, types = self._ids, self._radii, self._mass, self._types
@@ -1262,6 +1408,7 @@ class Simulation:
                 x2, vh, wh, active2 = x2[perm], vh[perm], wh[perm], active2[perm]
                 inv_mass, inv_inertia = inv_mass[perm], inv_inertia[perm]
                 wall_in, flag_in = wall_in[perm], flag_in[perm]
+                removed_step, removed_by = removed_step[perm], removed_by[perm]
                 reordered = True
                 timings["reorder"] += time.perf_counter() - t0
             pairs = self._build(x2, active2, ids, radii, self._pairs)
@@ -1282,6 +1429,8 @@ class Simulation:
             self._ids, self._radii, self._mass, self._types = ids, radii, mass, types
             self._inv_mass, self._inv_inertia = inv_mass, inv_inertia
             self.reorders += 1
+        self._removed_step, self._removed_by = removed_step, removed_by
+        self._outlet_count, self._outlet_mass = outlet_count, outlet_mass
         self._commit_history(pairs, history_out)
         self._pairs = pairs
         if rebuild:

@@ -46,6 +46,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
+from ..outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
 from .errors import SceneError
@@ -89,6 +90,7 @@ def _config_to_json(config: dict[str, Any]) -> dict[str, Any]:
     out["wall_material"] = asdict(config["wall_material"]) if config["wall_material"] else None
     out["box"] = [list(config["box"][0]), list(config["box"][1])]
     out["walls"] = list(config["walls"])
+    out["outlets"] = [o.config() for o in config["outlets"]]
     return out
 
 
@@ -99,6 +101,7 @@ def _config_from_json(config: dict[str, Any]) -> dict[str, Any]:
         else None
     out["box"] = (config["box"][0], config["box"][1])
     out["walls"] = tuple(config["walls"])
+    out["outlets"] = [Outlet(**o) for o in config["outlets"]]
     return out
 
 

@@ -10,6 +10,10 @@ Log columns (one row each time the writer runs, SI units):
   open faces), ``rebuilds`` (pair-list builds so far);
 - ``force_<wall>_x``, ``_y``, ``_z`` (N) for each wall: the force the particles
   exert on it (:meth:`grainsim.Simulation.wall_forces`);
+- ``outlet_<name>_count``, ``outlet_<name>_mass`` (kg) for each outlet: what it
+  has removed so far; ``outlet_<name>_rate`` (particles/s) and
+  ``outlet_<name>_mass_rate`` (kg/s): over the interval since the previous
+  row (since time 0 for the first);
 - ``seconds_<phase>`` for each engine phase of :data:`grainsim.simulation.PHASES`
   (``writers`` included): cumulative seconds of the simulation (across
   resumes), and ``wall_seconds`` since the writer was opened in this process.
@@ -32,14 +36,21 @@ from ..simulation import PHASES, Simulation
 __all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
 
-def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES) -> list[str]:
-    """Column names of the log for these walls and engine phases."""
+def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
+                outlets: Sequence[str] = ()) -> list[str]:
+    """Column names of the log for these walls, engine phases and outlet names."""
     columns = ["step", "time", "kinetic", "rotational", "potential", "elastic", "total_energy",
                "contacts", "coordination", "active", "left", "rebuilds"]
     for wall in walls:
         columns += [f"force_{wall}_{axis}" for axis in "xyz"]
+    for name in outlets:
+        columns += [f"outlet_{name}_{what}" for what in OUTLET_COLUMNS]
     columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
     return columns
+
+
+#: Per-outlet log columns, after ``outlet_<name>_``.
+OUTLET_COLUMNS = ("count", "mass", "rate", "mass_rate")
 
 
 def log_row(sim: Simulation) -> dict[str, Any]:
@@ -55,9 +66,25 @@ def log_row(sim: Simulation) -> dict[str, Any]:
     for wall, force in sim.wall_forces().by_wall().items():
         for axis, value in zip("xyz", force):
             row[f"force_{wall}_{axis}"] = float(value)
+    for name, totals in sim.outlet_totals().items():
+        row[f"outlet_{name}_count"] = totals["count"]
+        row[f"outlet_{name}_mass"] = totals["mass"]
     for phase in PHASES:
         row[f"seconds_{phase}"] = float(sim.timings.get(phase, 0.0))
     return row
+
+
+def _add_rates(row: dict[str, Any], previous: dict[str, Any] | None,
+               outlets: Sequence[str]) -> None:
+    """Outlet rates over the interval since ``previous`` (a row; None: since time 0)."""
+    t0 = float(previous["time"]) if previous is not None else 0.0
+    span = float(row["time"]) - t0
+    for name in outlets:
+        for total, rate in (("count", "rate"), ("mass", "mass_rate")):
+            key = f"outlet_{name}_{total}"
+            before = float(previous[key]) if previous is not None else 0.0
+            row[f"outlet_{name}_{rate}"] = (float(row[key]) - before) / span if span > 0 \
+                else 0.0
 
 
 def _format(value: Any) -> str:
@@ -92,6 +119,8 @@ class LogWriter:
         self.path = Path(path)
         self.existing = existing
         self.columns: list[str] | None = None
+        self._outlets: list[str] = []
+        self._previous: dict[str, Any] | None = None
         self._text = io.StringIO()
         self._opened_at = time.perf_counter()
 
@@ -103,10 +132,16 @@ class LogWriter:
         ValueError
             When the existing text has other columns than this simulation's log.
         """
-        self.columns = log_columns(sim.box.walls)
+        self._outlets = [name for name, _ in sim.outlets]
+        self.columns = log_columns(sim.box.walls, outlets=self._outlets)
         header = ",".join(self.columns) + "\n"
         if self.existing is not None and not self.existing.startswith(header):
             raise ValueError(f"{self.path}: the log to resume has other columns than this run")
+        self._previous = None
+        if self.existing is not None:  # the rates of the next row continue from its last row
+            last = self.existing.rstrip("\n").split("\n")[-1]
+            if last != header.rstrip("\n"):
+                self._previous = dict(zip(self.columns, last.split(",")))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._text = io.StringIO()
         self._text.write(self.existing if self.existing is not None else header)
@@ -118,6 +153,8 @@ class LogWriter:
         if self.columns is None:
             self.open(sim)
         row = log_row(sim)
+        _add_rates(row, self._previous, self._outlets)
+        self._previous = row
         row["wall_seconds"] = time.perf_counter() - self._opened_at
         line = ",".join(_format(row[c]) for c in self.columns) + "\n"
         self._text.write(line)
