@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,6 +47,7 @@ from .contact import GRIDS, find_contacts
 from .contact.layout import cell_keys_active
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
+from .insertion import Insertion
 from .observables import (
     ContactForces,
     Stress,
@@ -66,7 +68,7 @@ from .physics.contact_models import (
 )
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
-from .physics.materials import Material, pair_tables
+from .physics.materials import Material, pair_tables, sphere_mass
 from .physics.timestep import default_time_step
 from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
 from .threads import threads as thread_count
@@ -78,7 +80,7 @@ __all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORM
 
 #: Timer names, in the order a step runs them (``writers``: after the step).
 PHASES = ("integration", "reorder", "grid_build", "pair_search", "history", "forces", "walls",
-          "writers")
+          "insertion", "writers")
 #: Version of :meth:`Simulation.state_dict`'s layout.
 STATE_FORMAT = 1
 #: Default Verlet skin, as a fraction of the largest radius.
@@ -210,6 +212,32 @@ def _state_float(state: Mapping[str, Any], key: str) -> float:
     return value
 
 
+#: Per-particle arrays of a Simulation in internal order (first axis N); the step
+#: buffers (:class:`_StepBuffers`) are the others.
+_PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_types", "_x",
+                    "_v", "_w", "_f", "_t", "_active", "_wall_buf", "_wall_flag",
+                    "_wall_force", "_wall_torque", "_wall_ratio", "_removed_step",
+                    "_removed_by")
+
+
+def _grown(array: np.ndarray, rows: int) -> np.ndarray:
+    """``array`` extended to ``rows`` rows (new rows uninitialised), sharing its buffer.
+
+    When ``array`` is the first rows of a larger buffer (made here before), the
+    result is a longer view of it: nothing is copied.  Otherwise a buffer half
+    as large again (or ``rows``, if more) is made and ``array`` copied in once.
+    """
+    base = array.base
+    if isinstance(base, np.ndarray) and base.dtype == array.dtype and \
+            base.shape[1:] == array.shape[1:] and base.shape[0] >= rows and \
+            base.ctypes.data == array.ctypes.data and base.flags.c_contiguous:
+        return base[:rows]
+    buffer = np.empty((max(rows, array.shape[0] + array.shape[0] // 2 + 16),)
+                      + array.shape[1:], array.dtype)
+    buffer[:array.shape[0]] = array
+    return buffer[:rows]
+
+
 #: Keys of a state dict: name -> (dtype kind, shape with N, M, W for particles,
 #: pairs and walls; () for a scalar).
 _STATE_ARRAYS = {
@@ -221,6 +249,8 @@ _STATE_ARRAYS = {
     "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
     "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)),
     "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
+    "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
+    "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
 }
 _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
@@ -274,6 +304,12 @@ class Simulation:
         producing one raises :class:`SimulationError`.  Default 0.25.
     reorder_every : int, optional
         Reorder particles by grid cell every this many rebuilds (0: never).
+    outlets : sequence of Outlet, optional
+        Regions that remove the particles entering them (:class:`grainsim.Outlet`).
+    insertions : sequence of Insertion, optional
+        Particles added over time (:class:`grainsim.Insertion`).  With them the
+        simulation may start with no particles (``positions`` of shape (0, 3));
+        the default ``dt`` and ``skin`` then come from their radii.
     threads : int, optional
         Threads the kernels use during :meth:`run`.  Default: Numba's current
         setting (``numba.set_num_threads``), or 1 below :data:`SERIAL_BELOW`
@@ -301,15 +337,18 @@ class Simulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
-                 outlets: Sequence[Outlet] = ()) -> None:
+                 outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = ()
+                 ) -> None:
         self._construct(positions, radii, velocities, angular_velocities, box, walls,
                         material, types, wall_material, model, grid, cell_size, skin, dt,
-                        gravity, max_overlap, reorder_every, threads, outlets)
+                        gravity, max_overlap, reorder_every, threads, outlets, insertions)
         self._check_placement()
+        for insertion in self._insertions:  # batches due at the start (start=0)
+            self._run_insertion(insertion)
 
     def _construct(self, positions, radii, velocities, angular_velocities, box, walls,
                    material, types, wall_material, model, grid, cell_size, skin, dt, gravity,
-                   max_overlap, reorder_every, threads, outlets) -> None:
+                   max_overlap, reorder_every, threads, outlets, insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -319,8 +358,6 @@ class Simulation:
         # The contact finders' own checks: shapes, finiteness, supported magnitudes.
         x, r = validate_particles(positions, radii)
         n = x.shape[0]
-        if n == 0:
-            raise ValueError("positions must have shape (N, 3) with N >= 1, got (0, 3)")
         x, r = x.copy(), r.copy()
         v = np.zeros((n, 3)) if velocities is None else _as_vectors("velocities", velocities, n)
         w = (np.zeros((n, 3)) if angular_velocities is None
@@ -344,8 +381,20 @@ class Simulation:
         g = np.asarray(gravity, dtype=np.float64)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be a finite 3-vector, got {gravity!r}")
-        skin = validate_margin(DEFAULT_SKIN_FRACTION * float(r.max()) if skin is None else skin,
-                               "skin")
+        insertions = self._as_list(insertions, Insertion, "insertions")
+        for k, insertion in enumerate(insertions):
+            if insertion.type >= len(materials):
+                raise ValueError(f"insertions[{k}].type = {insertion.type} is not a material "
+                                 f"index in [0, {len(materials)})")
+        # Defaults cover the particles to come as well as those present.
+        expected_r = np.concatenate([r] + [np.array(i.radius_range) for i in insertions])
+        expected_types = np.concatenate([type_of] + [np.full(2, i.type, np.int64)
+                                                     for i in insertions])
+        if expected_r.size == 0 and (skin is None or dt is None):
+            raise ValueError("a simulation with no particles and no insertions needs dt and "
+                             "skin given")
+        skin = validate_margin(DEFAULT_SKIN_FRACTION * float(expected_r.max()) if skin is None
+                               else skin, "skin")
         max_overlap = float(max_overlap)
         if not (0.0 < max_overlap < 1.0):
             raise ValueError(f"max_overlap must lie in (0, 1), got {max_overlap!r}")
@@ -354,21 +403,14 @@ class Simulation:
             raise ValueError(f"reorder_every must be an integer >= 0, got {reorder_every!r}")
         self.threads = validate_threads(threads)
         cell_size = validate_cell_size(cell_size)
-        if isinstance(outlets, Outlet):
-            outlets = [outlets]
-        try:
-            outlets = list(outlets)
-        except TypeError:
-            raise ValueError(f"outlets must be a sequence of grainsim.Outlet, got "
-                             f"{outlets!r}") from None
-        for k, outlet in enumerate(outlets):
-            if not isinstance(outlet, Outlet):
-                raise ValueError(f"outlets[{k}] is not a grainsim.Outlet: {outlet!r}")
+        outlets = self._as_list(outlets, Outlet, "outlets")
 
-        density = np.array([m.density for m in materials])[type_of]
-        mass = 4.0 / 3.0 * math.pi * r ** 3 * density
+        self._densities = np.array([m.density for m in materials])
+        mass = sphere_mass(r, self._densities[type_of])
         if dt is None:
-            dt = default_time_step(model, r, mass, type_of, materials)
+            dt = default_time_step(model, expected_r,
+                                   sphere_mass(expected_r, self._densities[expected_types]),
+                                   expected_types, materials)
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
@@ -427,6 +469,10 @@ class Simulation:
         self._outlet_mass = np.zeros(0, np.float64)
         for outlet in outlets:
             self.add_outlet(outlet)
+        self._insertions: list[Insertion] = []
+        self._insertion_names: list[str] = []
+        for insertion in insertions:  # batches run once the state is complete
+            self._attach_insertion(insertion)
 
         self.time = 0.0
         self.step_count = 0
@@ -460,6 +506,20 @@ class Simulation:
             if not isinstance(m, Material):
                 raise ValueError(f"material[{k}] is not a Material: {m!r}")
         return materials
+
+    @staticmethod
+    def _as_list(items: Any, kind: type, name: str) -> list:
+        if isinstance(items, kind):
+            items = [items]
+        try:
+            items = list(items)
+        except TypeError:
+            raise ValueError(f"{name} must be a sequence of grainsim.{kind.__name__}, got "
+                             f"{items!r}") from None
+        for k, item in enumerate(items):
+            if not isinstance(item, kind):
+                raise ValueError(f"{name}[{k}] is not a grainsim.{kind.__name__}: {item!r}")
+        return items
 
     @staticmethod
     def _types_of(types: Any, n: int, n_materials: int) -> np.ndarray:
@@ -501,6 +561,8 @@ class Simulation:
                 raise ValueError(f"particles {i} and {j} overlap by {ratio[k]:.3g} of the "
                                  f"smaller radius, beyond max_overlap={self.max_overlap}")
         for w, (axis, upper) in enumerate(zip(self._wall_axis, self._wall_upper)):
+            if self.n == 0:
+                break
             dist = (self.box.hi[axis] - self._x[:, axis]) if upper else \
                 (self._x[:, axis] - self.box.lo[axis])
             ratio = (self._radii - dist) / self._radii
@@ -527,7 +589,8 @@ class Simulation:
                 "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
                 "reorder_every": self.reorder_every,
-                "outlets": [Outlet(**o.config()) for o in self._outlets]}
+                "outlets": [Outlet(**o.config()) for o in self._outlets],
+                "insertions": [Insertion(**i.config()) for i in self._insertions]}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
@@ -589,6 +652,11 @@ class Simulation:
             "removed_by": self._stable(self._removed_by),
             "outlet_counts": self._outlet_count.copy(),
             "outlet_masses": self._outlet_mass.copy(),
+            "insertion_inserted": np.array([i.inserted for i in self._insertions], np.int64),
+            "insertion_masses": np.array([i.inserted_mass for i in self._insertions],
+                                         np.float64),
+            "insertion_missed": np.array([i.missed for i in self._insertions], np.int64),
+            "insertion_batches": np.array([i.batches for i in self._insertions], np.int64),
             "time": float(self.time), "step_count": int(self.step_count),
             "rebuilds": int(self.rebuilds), "reorders": int(self.reorders),
             "left": int(self.left), "dt": float(self.dt), "skin": float(self.skin)}
@@ -634,6 +702,11 @@ class Simulation:
         self._removed_by = np.ascontiguousarray(arrays["removed_by"][order])
         self._outlet_count = arrays["outlet_counts"].copy()
         self._outlet_mass = arrays["outlet_masses"].copy()
+        for k, insertion in enumerate(self._insertions):
+            insertion.inserted = int(arrays["insertion_inserted"][k])
+            insertion.inserted_mass = float(arrays["insertion_masses"][k])
+            insertion.missed = int(arrays["insertion_missed"][k])
+            insertion.batches = int(arrays["insertion_batches"][k])
         springs = np.ascontiguousarray(arrays["wall_springs"][order])
         self._wall_buf = springs
         self._wall_flag = np.ascontiguousarray(springs.reshape(n, -1).any(axis=1))
@@ -703,7 +776,8 @@ class Simulation:
                        options.pop("gravity", (0.0, 0.0, -9.81)),
                        options.pop("max_overlap", DEFAULT_MAX_OVERLAP),
                        options.pop("reorder_every", DEFAULT_REORDER_EVERY),
-                       options.pop("threads", None), options.pop("outlets", ()))
+                       options.pop("threads", None), options.pop("outlets", ()),
+                       options.pop("insertions", ()))
         if options:
             raise ValueError(f"unknown configuration keys {sorted(options)}")
         return sim.load_state_dict(state)
@@ -737,7 +811,8 @@ class Simulation:
                 raise ValueError(f"state[{key!r}] = {scalars[key]!r} differs from this "
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
-        sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets)}
+        sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets),
+                 "J": len(self._insertions)}
         arrays: dict[str, np.ndarray] = {}
         for key, (kind, shape) in _STATE_ARRAYS.items():
             value = state[key]
@@ -778,6 +853,11 @@ class Simulation:
         if np.any(arrays["active"] != (removed_by == -1)):
             raise ValueError("state['active'] disagrees with state['removed_by'] (a particle "
                              "is present exactly when it was not removed)")
+        for key in ("insertion_inserted", "insertion_missed", "insertion_batches"):
+            if np.any(arrays[key] < 0):
+                raise ValueError(f"state[{key!r}] must hold counts >= 0")
+        if np.any(arrays["insertion_masses"] < 0):
+            raise ValueError("state['insertion_masses'] must hold masses >= 0")
         order = arrays["internal_order"]
         if not np.array_equal(np.sort(order), np.arange(self.n)):
             raise ValueError("state['internal_order'] is not a permutation of 0 .. N-1")
@@ -1162,6 +1242,114 @@ class Simulation:
             return None
         return np.concatenate(rows), np.concatenate(codes)
 
+    # ---- insertion --------------------------------------------------------------------
+    def add_insertion(self, insertion: Insertion) -> Insertion:
+        """Attach an :class:`grainsim.Insertion`; returns it.
+
+        A batch due at the current step runs at once; later ones after the
+        steps they are due at.  The default ``dt`` and ``skin`` only account
+        for insertions passed to the constructor: attach smaller or larger
+        particles later and choose ``dt`` and ``skin`` yourself.
+
+        Raises
+        ------
+        ValueError
+            When it is not an Insertion, its type is not a material index, its
+            name is taken, or it is attached to another simulation.
+        """
+        if not isinstance(insertion, Insertion):
+            raise ValueError(f"not a grainsim.Insertion: {insertion!r}")
+        if insertion.type >= len(self.materials):
+            raise ValueError(f"insertion type {insertion.type} is not a material index in "
+                             f"[0, {len(self.materials)})")
+        self._attach_insertion(insertion)
+        self._run_insertion(insertion)
+        return insertion
+
+    def _attach_insertion(self, insertion: Insertion) -> None:
+        owner = getattr(insertion, "_owner", None)
+        if owner is not None and owner() is not None and owner() is not self:
+            raise ValueError(f"{insertion!r} is attached to another simulation; make one "
+                             f"Insertion per simulation")
+        name = insertion.name or f"insertion{len(self._insertions)}"
+        if name in self._insertion_names:
+            raise ValueError(f"an insertion named {name!r} is already attached")
+        insertion._owner = weakref.ref(self)
+        insertion.density = float(self._densities[insertion.type])
+        self._insertions.append(insertion)
+        self._insertion_names.append(name)
+
+    @property
+    def insertions(self) -> tuple[tuple[str, Insertion], ...]:
+        """The attached insertions as ``(name, insertion)`` pairs, in the order attached."""
+        return tuple(zip(self._insertion_names, self._insertions))
+
+    def insertion_totals(self) -> dict[str, dict[str, float]]:
+        """Per insertion: particles and mass inserted, particles missed so far.
+
+        Returns
+        -------
+        dict
+            ``{name: {"count": int, "mass": float (kg), "missed": int}}``.
+        """
+        return {name: {"count": i.inserted, "mass": i.inserted_mass, "missed": i.missed}
+                for name, i in zip(self._insertion_names, self._insertions)}
+
+    def _run_insertion(self, insertion: Insertion) -> None:
+        """Run the batch of ``insertion`` due at the current step, if any."""
+        if not insertion.due(self.step_count, self.dt):
+            return
+        t0 = time.perf_counter()
+        act = self._active
+        x, r, v = insertion.batch(self.step_count, self.dt,
+                                  float(self._densities[insertion.type]), self.box.lo,
+                                  self.box.hi, self._wall_axis, self._wall_upper, self._x[act],
+                                  self._radii[act])
+        if len(r):
+            self._append_particles(x, r, v, insertion.type)
+        self.timings["insertion"] += time.perf_counter() - t0
+
+    def _append_particles(self, x: np.ndarray, r: np.ndarray, v: np.ndarray,
+                          type_index: int) -> None:
+        """Add particles with the next stable ids, at the end of the internal order.
+
+        Every per-particle array grows in place when its buffer has room and
+        by half its size when not (amortised growth: no copy per insertion).
+        The pair list is rebuilt over all particles, springs carried.
+        """
+        n0, k = self.n, len(r)
+        n1 = n0 + k
+        for name in _PARTICLE_ARRAYS:
+            setattr(self, name, _grown(getattr(self, name), n1))
+        spare = self._spare
+        for name in _StepBuffers.__dataclass_fields__:
+            setattr(spare, name, _grown(getattr(spare, name), n1))
+        new = slice(n0, n1)
+        mass = sphere_mass(r, self._densities[type_index])
+        self._ids[new] = np.arange(n0, n1, dtype=np.int64)
+        self._radii[new] = r
+        self._mass[new] = mass
+        self._inv_mass[new] = 1.0 / mass
+        self._inv_inertia[new] = 1.0 / (0.4 * mass * r * r)
+        self._types[new] = type_index
+        self._x[new] = x
+        self._v[new] = v
+        self._w[new] = 0.0
+        # Placed clear of everything: gravity is the only force on them.
+        self._f[new] = mass[:, None] * self.gravity
+        self._t[new] = 0.0
+        self._active[new] = True
+        self._wall_buf[new] = 0.0
+        self._wall_flag[new] = False
+        self._removed_step[new] = -1
+        self._removed_by[new] = -1
+        self.n = n1
+        if self._ready:
+            old = self._pairs
+            old.start = np.concatenate([old.start, np.full(k, old.start[-1])])
+            self._pairs = self._build(self._x, self._active, self._ids, self._radii, old)
+            self.rebuilds += 1
+
     # ---- writers ----------------------------------------------------------------------
     def add_writer(self, writer: Callable[[Simulation], Any],
                    trigger: Trigger | int = 1) -> Callable[[Simulation], Any]:
@@ -1438,9 +1626,13 @@ class Simulation:
         self.left += int(left)
         self.step_count += 1
         self.time = self.step_count * self.dt
+        for insertion in self._insertions:
+            self._run_insertion(insertion)
 
     def _locality_order(self, positions: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Permutation sorting particles by grid cell (inactive ones last)."""
+        if self.n == 0:
+            return np.empty(0, np.int64)
         cell = 2.0 * float(self._radii.max()) + self.skin
         lo = self.box.lo
         shape = np.maximum(np.ceil((self.box.hi - lo) / cell).astype(np.int64), 1)

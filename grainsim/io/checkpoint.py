@@ -46,6 +46,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
+from ..insertion import Insertion
 from ..outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
@@ -91,6 +92,7 @@ def _config_to_json(config: dict[str, Any]) -> dict[str, Any]:
     out["box"] = [list(config["box"][0]), list(config["box"][1])]
     out["walls"] = list(config["walls"])
     out["outlets"] = [o.config() for o in config["outlets"]]
+    out["insertions"] = [i.config() for i in config["insertions"]]
     return out
 
 
@@ -102,6 +104,7 @@ def _config_from_json(config: dict[str, Any]) -> dict[str, Any]:
     out["box"] = (config["box"][0], config["box"][1])
     out["walls"] = tuple(config["walls"])
     out["outlets"] = [Outlet(**o) for o in config["outlets"]]
+    out["insertions"] = [Insertion(**i) for i in config["insertions"]]
     return out
 
 

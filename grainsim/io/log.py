@@ -14,6 +14,9 @@ Log columns (one row each time the writer runs, SI units):
   has removed so far; ``outlet_<name>_rate`` (particles/s) and
   ``outlet_<name>_mass_rate`` (kg/s): over the interval since the previous
   row (since time 0 for the first);
+- ``insertion_<name>_count``, ``insertion_<name>_mass`` (kg),
+  ``insertion_<name>_missed`` for each insertion: inserted so far, and the
+  particles due that could not be placed (summed over batches);
 - ``seconds_<phase>`` for each engine phase of :data:`grainsim.simulation.PHASES`
   (``writers`` included): cumulative seconds of the simulation (across
   resumes), and ``wall_seconds`` since the writer was opened in this process.
@@ -37,14 +40,16 @@ __all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
 
 def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
-                outlets: Sequence[str] = ()) -> list[str]:
-    """Column names of the log for these walls, engine phases and outlet names."""
+                outlets: Sequence[str] = (), insertions: Sequence[str] = ()) -> list[str]:
+    """Column names of the log for these walls, phases, outlet and insertion names."""
     columns = ["step", "time", "kinetic", "rotational", "potential", "elastic", "total_energy",
                "contacts", "coordination", "active", "left", "rebuilds"]
     for wall in walls:
         columns += [f"force_{wall}_{axis}" for axis in "xyz"]
     for name in outlets:
         columns += [f"outlet_{name}_{what}" for what in OUTLET_COLUMNS]
+    for name in insertions:
+        columns += [f"insertion_{name}_{what}" for what in ("count", "mass", "missed")]
     columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
     return columns
 
@@ -69,6 +74,9 @@ def log_row(sim: Simulation) -> dict[str, Any]:
     for name, totals in sim.outlet_totals().items():
         row[f"outlet_{name}_count"] = totals["count"]
         row[f"outlet_{name}_mass"] = totals["mass"]
+    for name, totals in sim.insertion_totals().items():
+        for what in ("count", "mass", "missed"):
+            row[f"insertion_{name}_{what}"] = totals[what]
     for phase in PHASES:
         row[f"seconds_{phase}"] = float(sim.timings.get(phase, 0.0))
     return row
@@ -133,7 +141,8 @@ class LogWriter:
             When the existing text has other columns than this simulation's log.
         """
         self._outlets = [name for name, _ in sim.outlets]
-        self.columns = log_columns(sim.box.walls, outlets=self._outlets)
+        self.columns = log_columns(sim.box.walls, outlets=self._outlets,
+                                   insertions=[name for name, _ in sim.insertions])
         header = ",".join(self.columns) + "\n"
         if self.existing is not None and not self.existing.startswith(header):
             raise ValueError(f"{self.path}: the log to resume has other columns than this run")

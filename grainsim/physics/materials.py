@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution"]
+__all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution", "sphere_mass"]
 
 
 def _positive_finite(name: str, value: float) -> float:
@@ -191,3 +191,16 @@ def pair_tables(materials: Sequence[Material], wall_material: Material | None) -
             out[:, i, j] = _mix(a, b)
         out[:, t, i] = _mix(a, a if wall_material is None else wall_material)
     return PairTables(*(out[k].copy() for k in range(6)))
+
+
+def sphere_mass(radii, density):
+    """Mass of spheres (kg): ``4/3 pi r^3 rho``, the one formula the engine uses.
+
+    Parameters
+    ----------
+    radii : float or ndarray
+        Radii (m).
+    density : float or ndarray
+        Densities (kg/m^3), broadcast against ``radii``.
+    """
+    return 4.0 / 3.0 * math.pi * radii ** 3 * density

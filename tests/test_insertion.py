@@ -1,0 +1,202 @@
+"""Insertion over time: counts and rates, overlap-free placement, shortfalls, determinism."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+import grainsim
+from grainsim.threads import max_threads
+
+MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                        restitution=0.5, friction=0.5)
+BOX = ((0.0, 0.0, 0.0), (0.02, 0.02, 0.04))
+WALLS = ("x-", "x+", "y-", "y+", "z-")
+RADIUS = {"distribution": "uniform", "min": 0.7e-3, "max": 1.0e-3}
+
+
+def pour(threads=1, **options):
+    spec = dict(region=((0.0, 0.0, 0.02), (0.02, 0.02, 0.04)), rate=20_000.0, count=400,
+                radius=RADIUS, velocity=(0.0, 0.0, -0.3), velocity_spread=0.02, seed=7,
+                every=50)
+    spec.update(options)
+    insertion = grainsim.Insertion(**spec)
+    sim = grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=BOX, walls=WALLS,
+                                          material=MAT, insertions=[insertion],
+                                          reorder_every=1, threads=threads)
+    return sim, insertion
+
+
+class InsertionWatch:
+    """A writer checking, after every step, that particles new at it overlap nothing."""
+
+    def __init__(self, sim):
+        self.seen = sim.n  # the batch at step 0 ran when the simulation was made
+        self.batches = [(0, sim.n)]
+
+    def __call__(self, sim):
+        if sim.n == self.seen:
+            return
+        new = np.arange(self.seen, sim.n)
+        x, r = sim.positions, sim.radii
+        pairs = grainsim.find_contacts(x[sim.active], r[sim.active], grid="brute").pairs
+        ids = np.flatnonzero(sim.active)[pairs]
+        assert not np.isin(ids, new).any(), f"new particles overlap at step {sim.step_count}"
+        lo, hi = np.array(BOX[0]), np.array(BOX[1])
+        gaps = np.concatenate([x[new] - lo, hi - x[new]], axis=1)[:, [0, 3, 1, 4, 2]]
+        assert np.all(gaps > r[new, None]), "new particles touch a wall"
+        assert np.all(sim.active[new])
+        self.batches.append((sim.step_count, len(new)))
+        self.seen = sim.n
+
+
+@pytest.fixture(scope="module")
+def poured():
+    sim, insertion = pour()
+    watch = sim.add_writer(InsertionWatch(sim), 1)
+    sim.run(2500)
+    return sim, insertion, watch
+
+
+def test_particles_arrive_at_the_rate_until_the_count(poured):
+    sim, insertion, watch = poured
+    assert insertion.inserted == sim.n == 400 and insertion.missed == 0
+    interval = insertion.every * sim.dt
+    # Batch b = 0, 1, ... (every 50 steps from step 0) brings the total to
+    # floor(rate * (b + 1) * interval), capped at the count.
+    steps = [s for s, _ in watch.batches]
+    assert steps == list(range(0, 50 * len(steps), 50))
+    totals = np.cumsum([n for _, n in watch.batches])
+    expected = [min(400, math.floor(20_000.0 * (b + 1) * interval + 1e-9))
+                for b in range(len(totals))]
+    assert totals.tolist() == expected
+    assert insertion.finished and insertion.batches == len(steps)
+
+
+def test_inserted_particles_get_the_next_ids_and_the_insertion_velocity():
+    sim, insertion = pour(velocity_spread=0.0, count=100)
+    assert sim.n == insertion.inserted > 0  # the first batch, at step 0
+    np.testing.assert_array_equal(sim.velocities, np.tile([0.0, 0.0, -0.3], (sim.n, 1)))
+    assert np.all(sim.angular_velocities == 0.0)
+    assert np.all((sim.radii >= 0.7e-3) & (sim.radii <= 1.0e-3))
+    np.testing.assert_array_equal(sim.forces, sim.masses[:, None] * np.array([0, 0, -9.81]))
+    before = sim.positions
+    sim.run(100)
+    # They fall freely (no spin, no collision yet): x and y stay, later ids follow.
+    np.testing.assert_array_equal(sim.positions[:len(before)][:, :2], before[:, :2])
+    sim.run(900)
+    assert sim.n == 100
+
+
+def test_mass_targets():
+    sim, insertion = pour(rate=None, mass_rate=0.5, count=None, mass=0.004)
+    sim.run(3000)
+    assert insertion.finished
+    one = grainsim.physics.materials.sphere_mass(1.0e-3, 2500.0)
+    assert 0.004 - one <= insertion.inserted_mass <= 0.004
+    assert insertion.inserted_mass == pytest.approx(sim.masses.sum(), rel=1e-12)
+    assert sim.insertion_totals()["insertion0"]["mass"] == insertion.inserted_mass
+
+
+def test_a_full_region_reports_its_shortfall_and_retries():
+    region = ((0.0, 0.0, 0.0), (0.006, 0.006, 0.006))  # room for a few dozen
+    sim, insertion = pour(region=region, rate=1e6, count=None, radius=1.0e-3, every=20,
+                          velocity=(0, 0, 0), velocity_spread=0.0, attempts=20)
+    first = insertion.inserted
+    assert insertion.missed > 0 and first > 0
+    sim.run(400)
+    due = math.floor(1e6 * insertion.batches * insertion.every * sim.dt + 1e-9)
+    assert insertion.inserted < due  # behind schedule, and it says so
+    assert insertion.missed >= insertion.batches  # every batch tried and fell short
+    assert sim.n == insertion.inserted
+
+
+def test_insertion_is_deterministic_across_threads_and_state_dicts(poured):
+    sim, _, _ = poured
+    threads = min(2, max_threads())
+    other, _ = pour(threads=threads)
+    other.run(1234)  # between two batches
+    state = other.state_dict()
+    resumed = grainsim.Simulation.from_state_dict(state, **other.config())
+    assert resumed.insertion_totals() == other.insertion_totals()
+    for s in (resumed.run(1266), other.run(1266)):
+        np.testing.assert_array_equal(s.positions, sim.positions)
+        np.testing.assert_array_equal(s.velocities, sim.velocities)
+        assert s.insertion_totals() == sim.insertion_totals()
+
+
+def test_insertion_survives_a_checkpoint_at_a_batch_step(tmp_path, poured):
+    sim, _, _ = poured
+    other, _ = pour()
+    other.run(1200)  # a batch ran after this very step
+    loaded = grainsim.load_checkpoint(grainsim.save_checkpoint(tmp_path / "c.npz", other))
+    assert loaded.n == other.n
+    loaded.run(1300)
+    np.testing.assert_array_equal(loaded.positions, sim.positions)
+
+
+def test_mass_balance_with_an_outlet(tmp_path):
+    """Inserted = present + removed, to the particle; the log says the same."""
+    outlet = grainsim.Outlet(((0.0, 0.0, -1.0), (0.01, 0.02, 0.004)), name="drain")
+    sim, insertion = pour(count=400)
+    sim.add_outlet(outlet)
+    sim.add_writer(grainsim.LogWriter(tmp_path / "log.csv"), 250)
+    sim.run(5000)
+    removed = sim.removed()
+    assert sim.outlet_totals()["drain"]["count"] > 0
+    assert insertion.inserted == sim.n == sim.n_active + len(removed)
+    mass_in = insertion.inserted_mass
+    mass_now = sim.masses[sim.active].sum()
+    assert mass_in == pytest.approx(mass_now + removed.masses.sum(), rel=1e-12)
+    with open(tmp_path / "log.csv") as handle:
+        last = list(csv.DictReader(handle))[-1]
+    assert int(last["insertion_insertion0_count"]) == insertion.inserted
+    assert int(last["active"]) + int(last["outlet_drain_count"]) + int(last["left"]) == \
+        insertion.inserted
+
+
+def test_starting_empty_needs_dt_and_skin_or_insertions():
+    with pytest.raises(ValueError, match="needs dt and skin"):
+        grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=BOX, material=MAT)
+    sim = grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=BOX, material=MAT,
+                                          dt=1e-5, skin=1e-4)
+    sim.run(10)
+    assert sim.n == 0 and sim.energy()["total"] == 0.0 and len(sim.contacts()[0]) == 0
+    insertion = sim.add_insertion(grainsim.Insertion(BOX, rate=1e5, count=10, radius=1e-3,
+                                                     every=5, start=2e-4))
+    sim.run(30)
+    assert sim.n == 10 == insertion.inserted
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(rate=None), "exactly one of rate"),
+    (dict(mass_rate=1.0), "exactly one of rate"),
+    (dict(rate=-1.0), "rate must be positive"),
+    (dict(count=0), "count must be an integer"),
+    (dict(radius={"distribution": "cubic", "min": 1e-3, "max": 2e-3}), "distribution"),
+    (dict(radius={"min": 2e-3, "max": 1e-3}), "exceeds max"),
+    (dict(radius=0.05), "too small"),
+    (dict(velocity=(0, 0)), "velocity"),
+    (dict(start=-1.0), "start"),
+    (dict(start=1.0, stop=0.5), "stop"),
+    (dict(every=0), "every"),
+    (dict(seed=-3), "seed"),
+    (dict(name="two words"), "name"),
+])
+def test_bad_insertions(change, match):
+    spec = dict(region=((0, 0, 0), (0.02, 0.02, 0.02)), rate=100.0, radius=1e-3)
+    spec.update(change)
+    with pytest.raises(ValueError, match=match):
+        grainsim.Insertion(**spec)
+
+
+def test_an_insertion_belongs_to_one_simulation():
+    sim, insertion = pour()
+    with pytest.raises(ValueError, match="another simulation"):
+        grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=BOX, material=MAT,
+                                        insertions=[insertion])
+    with pytest.raises(ValueError, match="type 3 is not a material index"):
+        sim.add_insertion(grainsim.Insertion(BOX, rate=1.0, radius=1e-3, type=3))
