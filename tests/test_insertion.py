@@ -200,3 +200,94 @@ def test_an_insertion_belongs_to_one_simulation():
                                         insertions=[insertion])
     with pytest.raises(ValueError, match="type 3 is not a material index"):
         sim.add_insertion(grainsim.Insertion(BOX, rate=1.0, radius=1e-3, type=3))
+
+
+POUR_SCENE = """\
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [0.02, 0.02, 0.04]
+walls = ["x-", "x+", "y-", "y+", "z-"]
+
+[particles]
+count = 0
+
+[[insertions]]
+name = "pour"
+region = {{ lo = [0.0, 0.0, 0.02], hi = [0.02, 0.02, 0.04] }}
+rate = 20000.0
+count = 300
+radius = {{ distribution = "uniform", min = 0.7e-3, max = 1.0e-3 }}
+velocity = [0.0, 0.0, -0.3]
+every = 50
+seed = 7
+
+[[outlets]]
+name = "drain"
+region = {{ lo = [0.0, 0.0, -0.01], hi = [0.01, 0.02, 0.003] }}
+
+[materials.glass]
+density = 2500.0
+youngs_modulus = 1.0e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+
+[grid]
+reorder_every = 1
+
+[run]
+steps = {steps}
+threads = 1
+
+[output.log]
+every = 100
+{extra}"""
+
+
+def test_scene_files_with_insertions_and_outlets(tmp_path):
+    path = tmp_path / "pour.toml"
+    path.write_text(POUR_SCENE.format(steps=5000, extra=""))
+    scene = grainsim.io.read_scene(path)
+    again = grainsim.io.parse_scene(scene.to_toml())
+    assert again.config == scene.config  # defaults written out, read back the same
+    sim = scene.build_simulation()
+    assert [n for n, _ in sim.insertions] == ["pour"] and [n for n, _ in sim.outlets] == ["drain"]
+    whole = grainsim.io.run_scene(path, directory=tmp_path / "whole", quiet=True)
+    split = grainsim.io.run_scene(path, directory=tmp_path / "split", quiet=True, stop_at=2222,
+                                  checkpoint_every=1000)
+    resumed = grainsim.io.resume_run(split.checkpoint, quiet=True)
+    a, b = whole.simulation, resumed.simulation
+    assert a.n == b.n == 300
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert a.outlet_totals() == b.outlet_totals() and a.outlet_totals()["drain"]["count"] > 0
+    log = (tmp_path / "whole" / "log.csv").read_text().splitlines()
+    assert log[0] == (tmp_path / "split" / "log.csv").read_text().splitlines()[0]
+    assert "insertion_pour_missed" in log[0] and "outlet_drain_mass_rate" in log[0]
+
+
+@pytest.mark.parametrize("extra, match", [
+    ("[[insertions]]\nregion = { lo = [0, 0, 0], hi = [0.02, 0.02, 0.02] }\nrate = 10.0\n",
+     "insertions.*radius"),
+    ("[[insertions]]\nregion = { lo = [0, 0, 0], hi = [0.02, 0.02, 0.02] }\nradius = 1e-3\n"
+     "rate = 10.0\nmass_rate = 1.0\n", "exactly one of rate"),
+    ("[[insertions]]\nregion = { lo = [0, 0, 0], hi = [0.02, 0.02, 0.02] }\nradius = 1e-3\n"
+     "rate = 10.0\ntype = 2\n", "type 2 is not an index"),
+    ("[[outlets]]\nregion = { lo = [0, 0, 1], hi = [1, 1, 0] }\n", "lo < hi"),
+    ("[[outlets]]\nregion = { lo = [0, 0, 0], hi = [1, 1, 1] }\nsize = 3\n", "unknown key"),
+])
+def test_bad_insertion_and_outlet_tables(tmp_path, extra, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(POUR_SCENE.format(steps=10, extra=extra))
+    with pytest.raises(grainsim.io.SceneError, match=match) as raised:
+        grainsim.io.read_scene(path)
+    assert str(path) in str(raised.value)
+
+
+def test_the_pour_example_loads_and_pours():
+    from pathlib import Path
+
+    sim = grainsim.load_scene(Path(__file__).parents[1] / "examples" / "pour.toml")
+    assert sim.n > 0 and sim.n == sim.insertion_totals()["pour"]["count"]
+    n0 = sim.n
+    sim.run(400)
+    assert sim.n > n0

@@ -13,11 +13,11 @@ Schema
     ``walls`` : list of faces from ``"x-" "x+" "y-" "y+" "z-" "z+"`` that are
     walls; the others are open (particles leaving through them are removed).
     Default: all six.
-``[particles]`` (required), either read from a file:
+``[particles]`` (required; ``count = 0`` with insertions), either read from a file:
     ``file`` : path of a ``.csv`` or ``.npz`` particle file, relative to the
     scene file (columns: :mod:`grainsim.io.particles_file`).
 or generated:
-    ``count`` : int >= 1, required.
+    ``count`` : int >= 0, required.
     ``radius`` : a number (m), or a table ``{ distribution = "uniform" |
     "bidisperse" | "volume", min = m, max = m, large_fraction = 0.01 }``
     (:func:`grainsim.packing.random_radii`), required.
@@ -66,6 +66,16 @@ or generated:
     ``[output.checkpoint]`` : ``every`` or ``interval``.  Default: none (the
     command line's ``--checkpoint-every`` also sets it).
 
+``[[insertions]]`` (any number; :class:`grainsim.Insertion`)
+    ``region = { lo = [..], hi = [..] }`` (m) and ``radius`` (a number, or
+    ``{ distribution, min, max }``) required; ``rate`` (particles/s) or
+    ``mass_rate`` (kg/s), one of them; ``count``, ``mass`` (kg), ``stop`` (s),
+    ``name`` optional; ``velocity`` (default ``[0, 0, 0]``), ``velocity_spread``
+    (0), ``type`` (0, an index into ``physics.types``), ``start`` (0 s),
+    ``every`` (100 steps), ``seed`` (0), ``attempts`` (50).
+``[[outlets]]`` (any number; :class:`grainsim.Outlet`)
+    ``region = { lo = [..], hi = [..] }`` (m), required; ``name`` optional.
+
 Any unknown key, wrong type, missing required value or impossible geometry is
 a :class:`~grainsim.io.errors.SceneError` naming the file, line and key.
 
@@ -93,12 +103,20 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
+from ..outlets import Outlet
 from ..physics import Material
 from ..simulation import Simulation
 from .errors import SceneError
 from .particles_file import ParticleData
 from .scene_particles import generate_particles, initial_particles
-from .scene_schema import DEFAULT_GAP, DEFAULT_LOG_ROWS, SceneContext, key_lines, validate_config
+from .scene_schema import (
+    DEFAULT_GAP,
+    DEFAULT_LOG_ROWS,
+    SceneContext,
+    insertion_from_spec,
+    key_lines,
+    validate_config,
+)
 from .toml_writer import dump_toml
 
 __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "read_scene", "scene_from_config",
@@ -153,6 +171,9 @@ class Scene:
                                 else types)
         if "wall_material" in physics:
             options["wall_material"] = materials[physics["wall_material"]]
+        options["outlets"] = [Outlet((o["region"]["lo"], o["region"]["hi"]), name=o.get("name"))
+                              for o in c.get("outlets", [])]
+        options["insertions"] = [insertion_from_spec(i) for i in c.get("insertions", [])]
         return options
 
     def build_simulation(self) -> Simulation:

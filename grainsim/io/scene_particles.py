@@ -38,6 +38,10 @@ def generate_particles(spec: dict) -> ParticleData:
     ParticleData
         In generation order; no angular velocities.
     """
+    if spec["count"] == 0 and "radius" not in spec:
+        return ParticleData(positions=np.empty((0, 3)), radii=np.empty(0),
+                            velocities=None, angular_velocities=None,
+                            types=np.empty(0, np.int64))
     count, radius, seed = spec["count"], spec["radius"], spec["seed"]
     radii = random_radii(count, radius["min"], radius["max"], radius["distribution"],
                          radius.get("large_fraction", 0.01), seed=seed)

@@ -18,14 +18,24 @@ from typing import Any
 import numpy as np
 
 from ..contact import GRIDS
+from ..insertion import Insertion
+from ..outlets import Outlet
 from ..packing import DISTRIBUTIONS
 from ..physics import FACES, MODELS, Material
 from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
 
-__all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "key_lines", "validate_config"]
+__all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "insertion_from_spec",
+           "key_lines", "validate_config"]
 
-_TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output")
+_TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output", "insertions",
+           "outlets")
+_INSERTION_KEYS = ("region", "rate", "mass_rate", "count", "mass", "radius", "velocity",
+                   "velocity_spread", "type", "start", "stop", "every", "seed", "attempts",
+                   "name")
+#: Defaults written out for an insertion table (keys left out stay out: count, mass, ...).
+_INSERTION_DEFAULTS = {"velocity": [0.0, 0.0, 0.0], "velocity_spread": 0.0, "type": 0,
+                       "start": 0.0, "every": 100, "seed": 0, "attempts": 50}
 _MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
                   "normal_stiffness", "tangential_stiffness")
 _MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
@@ -233,10 +243,12 @@ def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
     if "count" not in spec:
         raise ctx.error("particles", "missing required key: give particles.file, or "
                                      "particles.count and particles.radius to generate them")
+    count = _integer(ctx, "particles.count", spec["count"], minimum=0)
+    if count == 0 and set(spec) == {"count"}:
+        return {"count": 0}  # an empty start (insertions bring the particles)
     if "radius" not in spec:
         raise ctx.error("particles", "missing required key particles.radius")
-    out: dict[str, Any] = {"count": _integer(ctx, "particles.count", spec["count"], minimum=1),
-                           "radius": _radius(ctx, spec["radius"])}
+    out: dict[str, Any] = {"count": count, "radius": _radius(ctx, spec["radius"])}
     region = spec.get("region", {"lo": box["lo"], "hi": box["hi"]})
     region = _table(ctx, "particles.region", region, ("lo", "hi"), ("lo", "hi"))
     lo = _vector(ctx, "particles.region.lo", region["lo"])
@@ -382,6 +394,67 @@ def _output(ctx: SceneContext, raw: Any) -> dict:
     return out
 
 
+def _region(ctx: SceneContext, key: str, raw: Any) -> dict:
+    spec = _table(ctx, key, raw, ("lo", "hi"), ("lo", "hi"))
+    lo, hi = _vector(ctx, f"{key}.lo", spec["lo"]), _vector(ctx, f"{key}.hi", spec["hi"])
+    for axis in range(3):
+        if not lo[axis] < hi[axis]:
+            raise ctx.error(f"{key}.hi", f"needs lo < hi on every axis; axis {'xyz'[axis]}: "
+                                         f"lo={lo[axis]!r}, hi={hi[axis]!r}")
+    return {"lo": lo, "hi": hi}
+
+
+def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
+    """``[[insertions]]`` tables, checked by building each :class:`grainsim.Insertion`."""
+    if not isinstance(raw, list):
+        raise ctx.error("insertions", "expected an array of tables ([[insertions]])")
+    out = []
+    for k, item in enumerate(raw):
+        key = f"insertions[{k}]"
+        spec = dict(_table(ctx, key, item, _INSERTION_KEYS, ("region", "radius")))
+        spec["region"] = _region(ctx, f"{key}.region", spec["region"])
+        for name, value in _INSERTION_DEFAULTS.items():
+            spec.setdefault(name, value)
+        if isinstance(spec["radius"], dict):
+            spec["radius"] = dict(_table(ctx, f"{key}.radius", spec["radius"],
+                                         ("distribution", "min", "max"), ("min", "max")))
+            spec["radius"].setdefault("distribution", "uniform")
+        if isinstance(spec["type"], int) and not isinstance(spec["type"], bool) and \
+                not 0 <= spec["type"] < len(physics["types"]):
+            raise ctx.error(f"{key}.type", f"type {spec['type']} is not an index into "
+                            f"physics.types {physics['types']}")
+        try:
+            insertion_from_spec(spec)
+        except (TypeError, ValueError) as error:
+            raise ctx.error(key, str(error)) from None
+        out.append(spec)
+    return out
+
+
+def insertion_from_spec(spec: dict) -> Insertion:
+    """The :class:`grainsim.Insertion` of a validated ``[[insertions]]`` table."""
+    options = dict(spec)
+    region = options.pop("region")
+    return Insertion((region["lo"], region["hi"]), **options)
+
+
+def _outlets(ctx: SceneContext, raw: Any) -> list[dict]:
+    """``[[outlets]]`` tables: ``region = { lo, hi }`` and an optional ``name``."""
+    if not isinstance(raw, list):
+        raise ctx.error("outlets", "expected an array of tables ([[outlets]])")
+    out = []
+    for k, item in enumerate(raw):
+        key = f"outlets[{k}]"
+        spec = dict(_table(ctx, key, item, ("region", "name"), ("region",)))
+        spec["region"] = _region(ctx, f"{key}.region", spec["region"])
+        try:
+            Outlet((spec["region"]["lo"], spec["region"]["hi"]), name=spec.get("name"))
+        except ValueError as error:
+            raise ctx.error(key, str(error)) from None
+        out.append(spec)
+    return out
+
+
 def validate_config(ctx: SceneContext, raw: dict) -> dict:
     """The configuration of a scene from its TOML tables, defaults filled in.
 
@@ -407,11 +480,16 @@ def validate_config(ctx: SceneContext, raw: dict) -> dict:
     _table(ctx, "", raw, _TABLES, ("box", "particles", "materials", "run"))
     box = _box(ctx, raw["box"])
     materials = _materials(ctx, raw["materials"])
+    physics = _physics(ctx, raw.get("physics", {}), materials)
     config = {"box": box,
               "particles": _particles(ctx, raw["particles"], box),
               "materials": materials,
-              "physics": _physics(ctx, raw.get("physics", {}), materials),
+              "physics": physics,
               "grid": _grid(ctx, raw.get("grid", {})),
               "run": _run(ctx, raw["run"]),
               "output": _output(ctx, raw.get("output", {}))}
+    if "insertions" in raw:
+        config["insertions"] = _insertions(ctx, raw["insertions"], physics)
+    if "outlets" in raw:
+        config["outlets"] = _outlets(ctx, raw["outlets"])
     return config

@@ -45,7 +45,8 @@ def dump_toml(config: dict, prefix: str = "") -> str:
     Parameters
     ----------
     config : dict
-        Tables (dicts) and values: bool, int, float, str, or lists of them.
+        Tables (dicts) and values: bool, int, float, str, or lists of them;
+        a list of tables is written as an array of tables (``[[name]]``).
         A table's values come before its sub-tables, each under its header.
     prefix : str
         Dotted name of the table ``config`` is (``""``: the document).
@@ -70,8 +71,13 @@ def dump_toml(config: dict, prefix: str = "") -> str:
     lo = [0.0, 0.001]
     <BLANKLINE>
     """
-    scalars = [(k, v) for k, v in config.items() if not isinstance(v, dict)]
+    def is_table_list(v: Any) -> bool:
+        return isinstance(v, list) and bool(v) and all(isinstance(t, dict) for t in v)
+
+    scalars = [(k, v) for k, v in config.items()
+               if not isinstance(v, dict) and not is_table_list(v)]
     tables = [(k, v) for k, v in config.items() if isinstance(v, dict)]
+    table_lists = [(k, v) for k, v in config.items() if is_table_list(v)]
     lines = []
     if prefix and (scalars or not tables):
         lines.append(f"[{prefix}]")
@@ -80,4 +86,14 @@ def dump_toml(config: dict, prefix: str = "") -> str:
     for key, table in tables:
         name = f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key)
         text += ("\n" if text else "") + dump_toml(table, name)
+    for key, items in table_lists:  # arrays of tables: [[name]] per item
+        name = f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key)
+        for item in items:
+            inner = {k: v for k, v in item.items() if not isinstance(v, dict)}
+            lines = [f"[[{name}]]"] + [f"{_toml_key(k)} = {_toml_value(v)}"
+                                        for k, v in inner.items()]
+            text += ("\n" if text else "") + "\n".join(lines) + "\n"
+            for key2, table in item.items():
+                if isinstance(table, dict):  # belongs to the item just opened
+                    text += "\n" + dump_toml(table, f"{name}.{_toml_key(key2)}")
     return text
