@@ -248,11 +248,13 @@ def test_settle_scene_rejects_grids_the_engine_lacks(tmp_path, monkeypatch):
 
 
 def test_phase_columns_follow_the_engine_phases():
-    """One column per engine timer (grainsim.simulation.PHASES) but the callbacks' one."""
+    """One column per engine timer (grainsim.simulation.PHASES) but those the settle scene
+    never runs: writers and insertion."""
     from grainsim.simulation import PHASES
     from grainsim.study.measure import PHASES as STUDY_PHASES
 
-    assert set(STUDY_PHASES) < set(PHASES) and len(set(PHASES) - set(STUDY_PHASES)) == 1
+    assert set(STUDY_PHASES) < set(PHASES)
+    assert set(PHASES) - set(STUDY_PHASES) == {"writers", "insertion"}
     assert all(f"{phase}_s" in TIMING_COLUMNS for phase in STUDY_PHASES)
     assert [c for c in COLUMNS if c[:-2] in PHASES] == [f"{p}_s" for p in STUDY_PHASES]
 
