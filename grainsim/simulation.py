@@ -214,7 +214,8 @@ def _state_float(state: Mapping[str, Any], key: str) -> float:
 
 #: Per-particle arrays of a Simulation in internal order (first axis N); the step
 #: buffers (:class:`_StepBuffers`) are the others.
-_PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_types", "_x",
+_PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_types",
+                    "_frozen", "_x",
                     "_v", "_w", "_f", "_t", "_active", "_wall_buf", "_wall_flag",
                     "_wall_force", "_wall_torque", "_wall_ratio", "_removed_step",
                     "_removed_by")
@@ -247,7 +248,7 @@ _STATE_ARRAYS = {
     "torques": ("f", ("N", 3)), "wall_springs": ("f", ("N", "W", 3)),
     "pairs": ("i", ("M", 2)), "pair_springs": ("f", ("M", 3)),
     "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
-    "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)),
+    "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)), "frozen": ("b", ("N",)),
     "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
     "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
     "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
@@ -278,6 +279,10 @@ class Simulation:
         One material for every particle, or one per type (with ``types``).
     types : array_like of int, shape (N,), optional
         Index into ``material`` of each particle.  Default: all 0.
+    frozen : array_like of bool, shape (N,), optional
+        Particles that never move but take part in contacts (as LAMMPS' ``fix
+        freeze``; the rough base of a chute).  They must start at rest; their
+        forces are still computed (:meth:`frozen_force`).  Default: none.
     wall_material : Material, optional
         Material of the walls.  Default: each particle meets a wall of its own
         material.
@@ -331,7 +336,7 @@ class Simulation:
     def __init__(self, positions: Any, radii: Any, *, velocities: Any = None,
                  angular_velocities: Any = None, box: Any = None,
                  walls: Sequence[str] = FACES, material: Material | Sequence[Material],
-                 types: Any = None, wall_material: Material | None = None,
+                 types: Any = None, frozen: Any = None, wall_material: Material | None = None,
                  model: str = "hertz", grid: str = "center", cell_size: float | None = None,
                  skin: float | None = None, dt: float | None = None,
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
@@ -340,15 +345,15 @@ class Simulation:
                  outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = ()
                  ) -> None:
         self._construct(positions, radii, velocities, angular_velocities, box, walls,
-                        material, types, wall_material, model, grid, cell_size, skin, dt,
-                        gravity, max_overlap, reorder_every, threads, outlets, insertions)
+                        material, types, frozen, wall_material, model, grid, cell_size, skin,
+                        dt, gravity, max_overlap, reorder_every, threads, outlets, insertions)
         self._check_placement()
         for insertion in self._insertions:  # batches due at the start (start=0)
             self._run_insertion(insertion)
 
     def _construct(self, positions, radii, velocities, angular_velocities, box, walls,
-                   material, types, wall_material, model, grid, cell_size, skin, dt, gravity,
-                   max_overlap, reorder_every, threads, outlets, insertions) -> None:
+                   material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
+                   gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -368,6 +373,7 @@ class Simulation:
             raise ValueError(f"wall_material must be a Material, got "
                              f"{type(wall_material).__name__}")
         type_of = self._types_of(types, n, len(materials))
+        frozen_of = self._frozen_of(frozen, n, v, w)
         if model == "linear":
             for k, mat in enumerate(materials + ([wall_material] if wall_material else [])):
                 if mat.normal_stiffness is None or mat.tangential_stiffness is None:
@@ -437,8 +443,10 @@ class Simulation:
         self._ids = np.arange(n, dtype=np.int64)
         self._radii = r
         self._mass = mass
-        self._inv_mass = 1.0 / mass
-        self._inv_inertia = 1.0 / (0.4 * mass * r * r)
+        # Frozen particles take part in contacts but never move: no kick reaches them.
+        self._frozen = frozen_of
+        self._inv_mass = np.where(frozen_of, 0.0, 1.0 / mass)
+        self._inv_inertia = np.where(frozen_of, 0.0, 1.0 / (0.4 * mass * r * r))
         self._types = type_of
         nw = len(self.box.walls)
         self._x, self._v, self._w = x, v, w
@@ -520,6 +528,23 @@ class Simulation:
             if not isinstance(item, kind):
                 raise ValueError(f"{name}[{k}] is not a grainsim.{kind.__name__}: {item!r}")
         return items
+
+    @staticmethod
+    def _frozen_of(frozen: Any, n: int, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        if frozen is None:
+            return np.zeros(n, np.bool_)
+        mask = np.asarray(frozen)
+        if mask.shape != (n,) or mask.dtype.kind not in "bi":
+            raise ValueError(f"frozen must be a boolean mask of shape ({n},), got "
+                             f"{mask.dtype} of shape {mask.shape}")
+        if mask.dtype.kind == "i" and not np.isin(mask, (0, 1)).all():
+            raise ValueError("frozen must hold booleans (or 0 and 1)")
+        mask = mask.astype(np.bool_)
+        moving = np.flatnonzero(mask & ((v != 0).any(axis=1) | (w != 0).any(axis=1)))
+        if moving.size:
+            raise ValueError(f"frozen particle {moving[0]} has a velocity or spin; frozen "
+                             f"particles start and stay at rest")
+        return np.ascontiguousarray(mask)
 
     @staticmethod
     def _types_of(types: Any, n: int, n_materials: int) -> np.ndarray:
@@ -650,6 +675,7 @@ class Simulation:
             "internal_order": self._ids.copy(),
             "removed_step": self._stable(self._removed_step),
             "removed_by": self._stable(self._removed_by),
+            "frozen": self.frozen,
             "outlet_counts": self._outlet_count.copy(),
             "outlet_masses": self._outlet_mass.copy(),
             "insertion_inserted": np.array([i.inserted for i in self._insertions], np.int64),
@@ -690,7 +716,7 @@ class Simulation:
         rows = self._internal_index()[order]
         self._radii, self._mass = self._radii[rows], self._mass[rows]
         self._inv_mass, self._inv_inertia = self._inv_mass[rows], self._inv_inertia[rows]
-        self._types = self._types[rows]
+        self._types, self._frozen = self._types[rows], self._frozen[rows]
         self._ids = order.copy()
         self._x = np.ascontiguousarray(arrays["positions"][order])
         self._v = np.ascontiguousarray(arrays["velocities"][order])
@@ -755,13 +781,13 @@ class Simulation:
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
                              f"{type(state).__name__}")
-        for key in ("positions", "radii", "types", "dt", "skin"):
+        for key in ("positions", "radii", "types", "frozen", "dt", "skin"):
             if key not in state:
                 raise ValueError(f"state lacks the key {key!r}")
         options = dict(config)
         options.setdefault("dt", _state_float(state, "dt"))
         options.setdefault("skin", _state_float(state, "skin"))
-        for name in ("positions", "radii", "velocities", "angular_velocities", "types"):
+        for name in ("positions", "radii", "velocities", "angular_velocities", "types", "frozen"):
             if name in options:
                 raise ValueError(f"{name} comes from the state; do not pass it in config")
         sim = cls.__new__(cls)
@@ -769,7 +795,7 @@ class Simulation:
         # fresh start do not apply to a state reached by a run.
         sim._construct(state["positions"], state["radii"], None, None,
                        options.pop("box", None), options.pop("walls", FACES),
-                       options.pop("material", None), state["types"],
+                       options.pop("material", None), state["types"], state["frozen"],
                        options.pop("wall_material", None), options.pop("model", "hertz"),
                        options.pop("grid", "center"), options.pop("cell_size", None),
                        options.pop("skin"), options.pop("dt"),
@@ -842,6 +868,8 @@ class Simulation:
                              "with Simulation.from_state_dict")
         if not np.array_equal(arrays["types"], self.types):
             raise ValueError("state['types'] differ from this simulation's types")
+        if not np.array_equal(arrays["frozen"], self.frozen):
+            raise ValueError("state['frozen'] differs from this simulation's frozen particles")
         removed_by, removed_step = arrays["removed_by"], arrays["removed_step"]
         if np.any((removed_by < -2) | (removed_by >= len(self._outlets))):
             raise ValueError(f"state['removed_by'] must hold -1 (present), -2 (an open face) "
@@ -924,6 +952,22 @@ class Simulation:
     def types(self) -> np.ndarray:
         """Material index of each particle, shape (N,)."""
         return self._stable(self._types)
+
+    @property
+    def frozen(self) -> np.ndarray:
+        """Whether each particle is frozen (in contacts, never moving), shape (N,) bool."""
+        return self._stable(self._frozen)
+
+    def frozen_force(self) -> np.ndarray:
+        """Force (N) of the contacts and walls on the frozen particles together, shape (3,).
+
+        Gravity is left out; summed over active frozen particles in stable-id
+        order, from the forces of the last step.  Zero without frozen particles.
+        """
+        order = self._internal_index()
+        pick = (self._frozen & self._active)[order]
+        rows = order[pick]
+        return (self._f[rows] - self._mass[rows, None] * self.gravity).sum(axis=0)
 
     @property
     def n_active(self) -> int:
@@ -1332,6 +1376,7 @@ class Simulation:
         self._inv_mass[new] = 1.0 / mass
         self._inv_inertia[new] = 1.0 / (0.4 * mass * r * r)
         self._types[new] = type_index
+        self._frozen[new] = False
         self._x[new] = x
         self._v[new] = v
         self._w[new] = 0.0
@@ -1583,6 +1628,7 @@ class Simulation:
         timings["integration"] += time.perf_counter() - t0
 
         ids, radii, mass, types = self._ids, self._radii, self._mass, self._types
+        frozen = self._frozen
         inv_mass, inv_inertia = self._inv_mass, self._inv_inertia
         wall_in, flag_in = self._wall_buf, self._wall_flag
         pairs = self._pairs
@@ -1593,6 +1639,7 @@ class Simulation:
                 t0 = time.perf_counter()
                 perm = self._locality_order(x2, active2)
                 ids, radii, mass, types = ids[perm], radii[perm], mass[perm], types[perm]
+                frozen = frozen[perm]
                 x2, vh, wh, active2 = x2[perm], vh[perm], wh[perm], active2[perm]
                 inv_mass, inv_inertia = inv_mass[perm], inv_inertia[perm]
                 wall_in, flag_in = wall_in[perm], flag_in[perm]
@@ -1615,6 +1662,7 @@ class Simulation:
         self._active, self._wall_buf, self._wall_flag = active2, wall_out, flag_out
         if reordered:
             self._ids, self._radii, self._mass, self._types = ids, radii, mass, types
+            self._frozen = frozen
             self._inv_mass, self._inv_inertia = inv_mass, inv_inertia
             self.reorders += 1
         self._removed_step, self._removed_by = removed_step, removed_by

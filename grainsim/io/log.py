@@ -17,6 +17,9 @@ Log columns (one row each time the writer runs, SI units):
 - ``insertion_<name>_count``, ``insertion_<name>_mass`` (kg),
   ``insertion_<name>_missed`` for each insertion: inserted so far, and the
   particles due that could not be placed (summed over batches);
+- ``frozen_force_x``, ``_y``, ``_z`` (N) when some particles are frozen: the
+  force of contacts and walls on them together
+  (:meth:`grainsim.Simulation.frozen_force`);
 - ``seconds_<phase>`` for each engine phase of :data:`grainsim.simulation.PHASES`
   (``writers`` included): cumulative seconds of the simulation (across
   resumes), and ``wall_seconds`` since the writer was opened in this process.
@@ -40,7 +43,8 @@ __all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
 
 def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
-                outlets: Sequence[str] = (), insertions: Sequence[str] = ()) -> list[str]:
+                outlets: Sequence[str] = (), insertions: Sequence[str] = (),
+                frozen: bool = False) -> list[str]:
     """Column names of the log for these walls, phases, outlet and insertion names."""
     columns = ["step", "time", "kinetic", "rotational", "potential", "elastic", "total_energy",
                "contacts", "coordination", "active", "left", "rebuilds"]
@@ -50,6 +54,8 @@ def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
         columns += [f"outlet_{name}_{what}" for what in OUTLET_COLUMNS]
     for name in insertions:
         columns += [f"insertion_{name}_{what}" for what in ("count", "mass", "missed")]
+    if frozen:
+        columns += [f"frozen_force_{axis}" for axis in "xyz"]
     columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
     return columns
 
@@ -77,6 +83,8 @@ def log_row(sim: Simulation) -> dict[str, Any]:
     for name, totals in sim.insertion_totals().items():
         for what in ("count", "mass", "missed"):
             row[f"insertion_{name}_{what}"] = totals[what]
+    for axis, value in zip("xyz", sim.frozen_force()):
+        row[f"frozen_force_{axis}"] = float(value)
     for phase in PHASES:
         row[f"seconds_{phase}"] = float(sim.timings.get(phase, 0.0))
     return row
@@ -142,7 +150,8 @@ class LogWriter:
         """
         self._outlets = [name for name, _ in sim.outlets]
         self.columns = log_columns(sim.box.walls, outlets=self._outlets,
-                                   insertions=[name for name, _ in sim.insertions])
+                                   insertions=[name for name, _ in sim.insertions],
+                                   frozen=bool(sim.frozen.any()))
         header = ",".join(self.columns) + "\n"
         if self.existing is not None and not self.existing.startswith(header):
             raise ValueError(f"{self.path}: the log to resume has other columns than this run")

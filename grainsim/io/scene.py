@@ -45,6 +45,8 @@ or generated:
     ``wall_material`` : a material name.  Default: each particle meets walls
     of its own material.
     ``max_overlap`` : fraction of the radius, in (0, 1).  Default 0.25.
+    ``frozen_types`` : list of type indices whose particles are frozen (in
+    contacts, never moving; :class:`grainsim.Simulation` ``frozen``).  Default ``[]``.
 ``[grid]``
     ``kind`` : contact grid, one of :data:`grainsim.contact.GRIDS` that the
     engine accepts (``"center"``, ``"overlap"``, ...).  Default ``"center"``.
@@ -163,6 +165,9 @@ class Scene:
             "reorder_every": grid["reorder_every"],
             "dt": None if c["run"]["dt"] == "auto" else c["run"]["dt"],
         }
+        if physics["frozen_types"]:
+            kinds = np.zeros(len(self.particles), np.int64) if types is None else types
+            options["frozen"] = np.isin(kinds, physics["frozen_types"])
         if len(physics["types"]) == 1:
             options["material"] = materials[physics["types"][0]]
         else:

@@ -304,7 +304,7 @@ def _materials(ctx: SceneContext, raw: Any) -> dict:
 
 def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
     spec = _table(ctx, "physics", raw, ("model", "gravity", "types", "wall_material",
-                                        "max_overlap"))
+                                        "max_overlap", "frozen_types"))
     out: dict[str, Any] = {
         "model": _string(ctx, "physics.model", spec.get("model", "hertz"), tuple(MODELS)),
         "gravity": _vector(ctx, "physics.gravity", spec.get("gravity", [0.0, 0.0, -9.81])),
@@ -325,6 +325,16 @@ def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
     if "wall_material" in spec:
         out["wall_material"] = _string(ctx, "physics.wall_material", spec["wall_material"],
                                        names)
+    frozen = spec.get("frozen_types", [])
+    if not isinstance(frozen, list):
+        raise ctx.error("physics.frozen_types", f"expected a list of type indices, got "
+                                                f"{frozen!r}")
+    out["frozen_types"] = [_integer(ctx, f"physics.frozen_types[{k}]", t, minimum=0)
+                           for k, t in enumerate(frozen)]
+    for k, t in enumerate(out["frozen_types"]):
+        if t >= len(out["types"]):
+            raise ctx.error(f"physics.frozen_types[{k}]", f"type {t} is not an index into "
+                            f"physics.types {out['types']}")
     max_overlap = _number(ctx, "physics.max_overlap", spec.get("max_overlap", 0.25))
     if not 0.0 < max_overlap < 1.0:
         raise ctx.error("physics.max_overlap", f"must lie in (0, 1), got {max_overlap!r}")
