@@ -96,9 +96,14 @@ def _demo(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     """The seed's experiment: every grid over a sweep of (rmin, rmax); see grainsim.study."""
     from .study import CaseFailedError, ContactMismatchError, SweepOptions, prepare, run_sweep
+    from .study.cases import QUICK_OPTIONS
 
-    options = SweepOptions(rmin=tuple(args.rmin), rmax=tuple(args.rmax), n=args.n,
-                           steps=args.steps, repeats=args.repeats,
+    base = QUICK_OPTIONS if args.quick else SweepOptions()
+    sized = {name: getattr(base, name) if getattr(args, name) is None else getattr(args, name)
+             for name in QUICK_SIZED}
+    args.out = args.out or ("grainsim-compare-quick" if args.quick else "grainsim-compare")
+    options = SweepOptions(rmin=tuple(sized["rmin"]), rmax=tuple(sized["rmax"]), n=sized["n"],
+                           steps=sized["steps"], repeats=sized["repeats"],
                            distributions=tuple(args.distributions),
                            large_fraction=args.large_fraction, grids=tuple(args.grids),
                            cell_sizes=tuple(args.cell_sizes), skin=args.skin, scene=args.scene,
@@ -123,27 +128,46 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_compare(commands) -> None:
-    from .study.cases import DEFAULT_SOLID_FRACTION, READINGS, SCENES, SweepOptions
+#: Options of ``grainsim compare`` whose default ``--quick`` changes.
+QUICK_SIZED = ("rmin", "rmax", "n", "steps", "repeats")
 
-    default = SweepOptions()
+
+def _add_compare(commands) -> None:
+    from .study.cases import DEFAULT_SOLID_FRACTION, QUICK_OPTIONS, READINGS, SCENES, SweepOptions
+
+    default, quick = SweepOptions(), QUICK_OPTIONS
+
+    def sized(name: str) -> str:
+        value, small = getattr(default, name), getattr(quick, name)
+        if isinstance(value, tuple):
+            value, small = " ".join(f"{v:g}" for v in value), " ".join(f"{v:g}" for v in small)
+        return f"(default {value}; --quick: {small})"
+
+    ratios = " and ".join(f"{q:g}" for q in sorted({b / a for a in quick.rmin
+                                                     for b in quick.rmax if a <= b}))
     compare = commands.add_parser(
         "compare", help="compare the grids over a sweep of rmin and rmax (the seed's experiment)",
         description="Run every grid on every case of a sweep of (rmin, rmax) pairs with "
                     "rmin <= rmax and write results.csv, report.md and PNG plots to --out. "
-                    "The default sweep takes a few minutes on 2 cores.")
-    compare.add_argument("--rmin", type=float, nargs="+", default=list(default.rmin),
-                         metavar="M", help="smallest radii (m); default %(default)s")
-    compare.add_argument("--rmax", type=float, nargs="+", default=list(default.rmax),
-                         metavar="M", help="largest radii (m); every pair rmin <= rmax is a "
-                                           "case; default %(default)s")
-    compare.add_argument("--n", type=int, default=default.n,
-                         help="particles per case (default %(default)s)")
-    compare.add_argument("--steps", type=int, default=default.steps,
-                         help="timed steps per case and grid (default %(default)s)")
-    compare.add_argument("--repeats", type=int, default=default.repeats,
-                         help="repeats per case and grid; times are medians "
-                              "(default %(default)s)")
+                    "The default sweep takes a few minutes on 2 cores; --quick is a smoke run "
+                    "of the whole pipeline in seconds once the kernels are compiled.")
+    compare.add_argument("--quick", action="store_true",
+                         help=f"smoke run: {quick.n:,} particles, {quick.steps} steps x "
+                              f"{quick.repeats} repeats, rmax/rmin {ratios}, both readings and "
+                              f"default distributions and grids, into grainsim-compare-quick "
+                              f"unless --out is given; options given explicitly still apply. "
+                              f"Its times are too short to compare the grids")
+    compare.add_argument("--rmin", type=float, nargs="+", default=None,
+                         metavar="M", help=f"smallest radii (m) {sized('rmin')}")
+    compare.add_argument("--rmax", type=float, nargs="+", default=None,
+                         metavar="M", help=f"largest radii (m); every pair rmin <= rmax is a "
+                                           f"case {sized('rmax')}")
+    compare.add_argument("--n", type=int, default=None,
+                         help=f"particles per case {sized('n')}")
+    compare.add_argument("--steps", type=int, default=None,
+                         help=f"timed steps per case and grid {sized('steps')}")
+    compare.add_argument("--repeats", type=int, default=None,
+                         help=f"repeats per case and grid; times are medians {sized('repeats')}")
     compare.add_argument("--distributions", nargs="+", default=list(default.distributions),
                          choices=DISTRIBUTIONS, metavar="NAME",
                          help=f"radius distributions, from {', '.join(DISTRIBUTIONS)} "
@@ -174,8 +198,9 @@ def _add_compare(commands) -> None:
     compare.add_argument("--threads", type=int, default=default.threads,
                          help="Numba threads per case (0: all cores)")
     compare.add_argument("--seed", type=int, default=default.seed)
-    compare.add_argument("--out", default="grainsim-compare", metavar="DIR",
-                         help="output folder (default %(default)s)")
+    compare.add_argument("--out", default=None, metavar="DIR",
+                         help="output folder (default grainsim-compare; --quick: "
+                              "grainsim-compare-quick)")
     compare.add_argument("--resume", action="store_true",
                          help="continue the sweep in --out, skipping its finished cases")
     compare.add_argument("--scheduler", metavar="ADDRESS", default=None,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import matplotlib.image
 import numpy as np
@@ -13,10 +14,19 @@ from grainsim.cli import main
 from grainsim.contact import CenterGrid, find_contacts
 from grainsim.contact import find as contact_find
 from grainsim.packing import cube_side, random_radii
-from grainsim.study import COLUMNS, ContactMismatchError, SweepOptions, expand_cases, run_sweep
-from grainsim.study.cases import SETTLE_OVERLAP_TOLERANCE
+from grainsim.study import (
+    COLUMNS,
+    ContactMismatchError,
+    SweepOptions,
+    expand_cases,
+    measure,
+    placement,
+    run_sweep,
+)
+from grainsim.study.cases import QUICK_OPTIONS, SETTLE_OVERLAP_TOLERANCE
 from grainsim.study.measure import initial_state, run_case
 from grainsim.study.placement import settle_packing
+from grainsim.study.plots import phase_shares
 from grainsim.study.results import RUN_COLUMNS, TIMING_COLUMNS, read_rows
 
 SETTLE = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=300, steps=3,
@@ -191,6 +201,73 @@ def test_settle_packing_is_exact_and_deterministic(distribution, ratio):
     assert not np.array_equal(other, positions)
 
 
+@pytest.mark.parametrize("scene", ["settle", "detect"])
+def test_warm_up_runs_each_grid_once_untimed_at_the_sweeps_n(tmp_path, monkeypatch, scene):
+    """The first case of each grid gets one untimed run of its own inputs; later ones don't."""
+    monkeypatch.setattr(measure, "_warmed", set())
+    runner = "_run_dem" if scene == "settle" else "_run_detect"
+    real = getattr(measure, runner)
+    calls = []
+
+    def recording(case, variant, positions, radii):
+        calls.append((case.index, variant.label, len(positions)))
+        return real(case, variant, positions, radii)
+
+    monkeypatch.setattr(measure, runner, recording)
+    rmin = (0.5e-3, 1e-3) if scene == "settle" else (0.5, 1.0)
+    options = SweepOptions(rmin=rmin, rmax=(max(rmin),), n=300, steps=2, repeats=2,
+                           scene=scene, distributions=("uniform",), readings=("ratio",))
+    run_sweep(options, tmp_path / "a", progress=False, report=False)
+    first = [(0, "center", 300)] * 3 + [(0, "overlap", 300)] * 3
+    later = [(1, "center", 300)] * 2 + [(1, "overlap", 300)] * 2
+    assert calls == first + later
+    # warm at this N in this process: a second sweep times at once; a new N warms again
+    calls.clear()
+    run_sweep(options, tmp_path / "b", progress=False, report=False)
+    assert calls == [(0, "center", 300)] * 2 + [(0, "overlap", 300)] * 2 + later
+    calls.clear()
+    bigger = dataclasses.replace(options, n=400, rmin=(max(rmin),))
+    run_sweep(bigger, tmp_path / "c", progress=False, report=False)
+    assert calls == [(0, "center", 400)] * 3 + [(0, "overlap", 400)] * 3
+
+
+def test_placement_is_one_swappable_function_and_the_report_says_so(tmp_path, monkeypatch):
+    """initial_state and report.md both read grainsim.study.placement.placement(scene)."""
+    seen = []
+
+    def lattice(radii, side, seed):
+        seen.append((len(radii), side, seed))
+        k = int(np.ceil(len(radii) ** (1 / 3)))
+        spacing = side / k
+        centres = (np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), -1)
+                   .reshape(-1, 3)[:len(radii)] + 0.5) * spacing
+        return centres, radii
+
+    monkeypatch.setattr(placement, "SETTLE_PLACEMENT",
+                        placement.Placement("lattice", lattice, "a test lattice, NOTE-42."))
+    options = SweepOptions(rmin=(1e-3,), rmax=(1e-3,), n=216, steps=1, repeats=1,
+                           distributions=("uniform",), readings=("ratio",))
+    result = run_sweep(options, tmp_path, progress=False)
+    case = expand_cases(options)[0]
+    assert seen and seen[0] == (216, case.box_side, case.seed + 1)
+    assert "- Start: a test lattice, NOTE-42." in (tmp_path / "report.md").read_text()
+    assert all(r["contacts_match"] for r in result.rows)
+    # the real one, by default
+    monkeypatch.undo()
+    assert placement.placement("settle").place is placement._random_bed
+    assert "settle_packing" in placement.placement("settle").note
+
+
+def test_phase_shares_sum_to_one():
+    row = {"time_per_step_s": 10.0, "grid_build_s": 2.0, "pair_search_s": 5.0, "forces_s": 1.0,
+           "walls_s": 0.0}
+    shares = phase_shares(row, ["grid_build_s", "pair_search_s", "forces_s", "walls_s"])
+    assert shares == pytest.approx({"grid_build_s": 0.25, "pair_search_s": 0.625,
+                                    "forces_s": 0.125, "walls_s": 0.0})
+    assert phase_shares({"time_per_step_s": 0.0, "forces_s": 0.0}, ["forces_s"]) == \
+        {"forces_s": 0.0}
+
+
 class DroppingGrid(CenterGrid):
     """A deliberately broken grid: loses the last contact it finds."""
 
@@ -268,6 +345,32 @@ def test_cli_compare(tmp_path, capsys):
     rows = read_rows(out / "results.csv")
     assert [r["grid_label"] for r in rows] == ["center", "overlap"]
     assert {r["threads"] for r in rows} == {"1"}
+
+
+def test_cli_compare_quick_runs_end_to_end(tmp_path, capsys, monkeypatch):
+    """--quick: the smoke sweep, every reading, both grids, report and plots (small N here)."""
+    assert QUICK_OPTIONS.n <= 10_000 and QUICK_OPTIONS.steps <= 5
+    monkeypatch.chdir(tmp_path)
+    # the quick sweep as given, but its N replaced by a smaller one to keep the suite fast
+    assert main(["compare", "--quick", "--n", "600", "--threads", "1"]) == 0
+    out = tmp_path / "grainsim-compare-quick"
+    assert "report:" in capsys.readouterr().out
+    rows = read_rows(out / "results.csv")
+    cases = expand_cases(QUICK_OPTIONS)
+    assert len(rows) == 2 * len(cases)
+    assert {r["grid_label"] for r in rows} == {"center", "overlap"}
+    assert {r["reading"] for r in rows} == {"ratio", "box"}
+    assert {(r["steps"], r["repeats"], r["n"]) for r in rows} == \
+        {(str(QUICK_OPTIONS.steps), str(QUICK_OPTIONS.repeats), "600")}
+    assert all(r["contacts_match"] == "True" for r in rows)
+    report = (out / "report.md").read_text()
+    assert "Smoke-sized run" in report and "## Repeatability" in report
+    assert "same final state." in report  # the quick sweep holds identical cases
+    for name in ("time_vs_ratio", "phases", "speedup_heatmap"):
+        assert (out / f"{name}.png").stat().st_size > 0
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    assert "--quick" in capsys.readouterr().out
 
 
 def test_cli_detect_threads_hold_for_the_command_only(capsys, monkeypatch):

@@ -83,6 +83,13 @@ class SweepOptions:
         return json.dumps(asdict(self), indent=2)
 
 
+#: ``grainsim compare --quick``: a smoke run of every reading, two distributions and both
+#: grids on a few small cases (ratios 1 and 10), seconds once the kernels are compiled.
+#: Its times are too short to compare grids; ratio 1 of the two distributions is the
+#: same run twice (report.md's repeatability check).
+QUICK_OPTIONS = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=5_000, steps=3, repeats=3)
+
+
 @dataclass(frozen=True)
 class GridVariant:
     """One grid as compared: a grid name and, for ``overlap``, its cell size rule.

@@ -20,8 +20,8 @@ from ..contact.touch import touching
 from ..threads import max_threads
 from ..threads import threads as numba_threads
 from . import engine
-from .cases import SETTLE_OVERLAP_TOLERANCE, Case, GridVariant
-from .placement import overlapping_packing, settle_packing
+from .cases import Case, GridVariant
+from .placement import placement
 
 #: Phases timed per case, each in its ``<phase>_s`` column: the engine's
 #: (:data:`grainsim.study.engine.ENGINE_PHASES`, from :data:`grainsim.simulation.PHASES`).
@@ -32,7 +32,10 @@ PHASES = engine.ENGINE_PHASES
 #: that), whatever the number of threads of the Dask worker that calls it.
 CASE_LOCK = threading.Lock()
 
-_warmed: set[tuple[str, str]] = set()
+#: (scene, grid) whose kernels :func:`_compile` has loaded in this process.
+_compiled: set[tuple[str, str]] = set()
+#: (scene, grid label, N) that :func:`_warm_up` has run untimed in this process.
+_warmed: set[tuple[str, str, int]] = set()
 
 
 def _digest(array: np.ndarray) -> str:
@@ -41,10 +44,7 @@ def _digest(array: np.ndarray) -> str:
 
 def initial_state(case: Case) -> tuple[np.ndarray, np.ndarray]:
     """Centres (N, 3) and radii (N,) (m) the case starts from, the same for every grid."""
-    radii = case.radii()
-    if case.scene == "detect":
-        return overlapping_packing(radii, case.box_side, case.seed + 1), radii
-    return settle_packing(radii, case.box_side, case.seed + 1, SETTLE_OVERLAP_TOLERANCE)
+    return placement(case.scene).place(case.radii(), case.box_side, case.seed + 1)
 
 
 def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -53,20 +53,51 @@ def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return pairs[touching(positions, radii, pairs[:, 0], pairs[:, 1])]
 
 
-def _warm_up(case: Case, variant: GridVariant) -> None:
-    """Compile (or load) the kernels of this scene and grid before anything is timed."""
-    key = (case.scene, variant.grid)
-    if key in _warmed:
+def _compile(scene: str, grid: str) -> None:
+    """Compile (or load) a grid's kernels on a tiny scene, with and without a Verlet skin.
+
+    This covers code paths the sweep's first case may not take (a skin, a
+    pair list kept from step to step, radius classes of the cost model), so
+    that no later case loads a kernel while it is timed.
+    """
+    key = (scene, grid)
+    if key in _compiled:
         return
     x = np.random.default_rng(0).random((64, 3)) * 8.0
-    r = np.full(64, 0.5)
-    if case.scene == "detect":
-        find_contacts(x, r, grid=variant.grid, margin=0.1)
+    r = np.where(np.arange(64) % 2 == 0, 0.5, 0.3)  # two sizes: radius classes load too
+    if scene == "detect":
+        find_contacts(x, r, grid=grid, margin=0.1)
     else:
         lattice = np.stack(np.meshgrid(*[np.arange(4) * 2.0 + 1.0] * 3), -1).reshape(-1, 3)
-        engine.run_settle(lattice, r, 9.0, variant.grid, None, 0.1, 2)
-        engine.run_settle(lattice, r, 9.0, variant.grid, None, 0.0, 2)
+        engine.run_settle(lattice, r, 9.0, grid, None, 0.1, 2)
+        engine.run_settle(lattice, r, 9.0, grid, None, 0.0, 2)
+    _compiled.add(key)
+
+
+def _warm_up(case: Case, variant: GridVariant, runner, positions: np.ndarray,
+             radii: np.ndarray) -> bool:
+    """One untimed run of ``case`` with ``variant``, the first time this grid meets this N.
+
+    Compiling on a tiny scene is not enough: the first run at the sweep's
+    size still pays for growing the heap and faulting in its pages, starting
+    Numba's threads on real work, and loading the kernels only a full-size
+    run calls; it read about 3x slower than the same configuration run later
+    in the sweep.  So the first case of every (scene, grid, N) in a process,
+    a Dask worker's included, is run once untimed with exactly the inputs
+    of its timed repeats.
+
+    Returns
+    -------
+    bool
+        Whether the warm-up ran (False: this grid was already warm at this N).
+    """
+    _compile(case.scene, variant.grid)
+    key = (case.scene, variant.label, case.n)
+    if key in _warmed:
+        return False
+    runner(case, variant, positions, radii)
     _warmed.add(key)
+    return True
 
 
 def _run_detect(case: Case, variant: GridVariant, positions: np.ndarray, radii: np.ndarray):
@@ -127,7 +158,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         runner = _run_detect if case.scene == "detect" else _run_dem
         outcomes = []
         for variant in variants:
-            _warm_up(case, variant)
+            _warm_up(case, variant, runner, positions, radii)
             repeats = [runner(case, variant, positions, radii) for _ in range(case.repeats)]
             outcomes.append(repeats)
         layer = numba.threading_layer()

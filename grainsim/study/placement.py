@@ -8,13 +8,25 @@
 
 Both take the radii already drawn and the box side, so that the sweep decides
 what is held constant (see :mod:`grainsim.study.cases`).
+
+Which function makes each scene's start, and the sentence ``report.md`` says
+about it, are one :class:`Placement` per scene (:data:`SETTLE_PLACEMENT`,
+:data:`DETECT_PLACEMENT`), read through :func:`placement`:
+:func:`grainsim.study.measure.initial_state` calls its ``place`` and the
+report prints its ``note``.  To start the settle scene from another bed (a
+dense packing, say), replace :data:`SETTLE_PLACEMENT` with another
+``Placement``; nothing else changes.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..contact import find_contacts
+from .cases import SETTLE_OVERLAP_TOLERANCE
 
 #: Most rounds of random placement before the placement gives up.
 MAX_PLACEMENT_ROUNDS = 2000
@@ -159,3 +171,61 @@ def settle_packing(radii: np.ndarray, side: float, seed: int, overlap_tolerance:
     index = np.minimum((positions / cell).astype(np.int64), int(side / cell))
     order = np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
     return positions[order], radii[order]
+
+
+@dataclass(frozen=True)
+class Placement:
+    """How a scene's start is made, and what the report says about it.
+
+    Attributes
+    ----------
+    name : str
+        Short name.
+    place : callable
+        ``place(radii, side, seed) -> (positions (N, 3), radii (N,))``: the
+        start of a case from its radii (m, as drawn), the side of its cubic box
+        (m) and a seed; the radii come back in the order of the positions.
+    note : str
+        How the bed was made, one or two sentences for ``report.md``.
+    """
+
+    name: str
+    place: Callable[[np.ndarray, float, int], tuple[np.ndarray, np.ndarray]]
+    note: str
+
+
+def _random_bed(radii: np.ndarray, side: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    return settle_packing(radii, side, seed, SETTLE_OVERLAP_TOLERANCE)
+
+
+def _overlapping_start(radii: np.ndarray, side: float,
+                       seed: int) -> tuple[np.ndarray, np.ndarray]:
+    return overlapping_packing(radii, side, seed), radii
+
+
+#: The settle scene's bed: random placement without overlap (:func:`settle_packing`).
+SETTLE_PLACEMENT = Placement(
+    "random", _random_bed,
+    f"spheres of the chosen distribution placed at random in the box without overlap (at "
+    f"most {SETTLE_OVERLAP_TOLERANCE:.0%} of the smaller radius; the smaller sphere of an "
+    f"overlapping pair draws again, so the largest settle first), then listed in cell order "
+    f"(`grainsim.study.placement.settle_packing`). The bed is loose: random placement "
+    f"without overlap stalls well below a solid fraction of 0.38. (The built-in lattice "
+    f"start is spaced by 2 rmax, which puts one sphere per 1-Particle:1-Cell cell whatever "
+    f"the distribution and would hide the seed's critical cases.)")
+#: The detection scene's start: centres uniform in the cube (:func:`overlapping_packing`).
+DETECT_PLACEMENT = Placement(
+    "overlapping", _overlapping_start,
+    "centres uniform in the cube, spheres free to overlap "
+    "(`grainsim.study.placement.overlapping_packing`).")
+
+
+def placement(scene: str) -> Placement:
+    """The :class:`Placement` that makes the start of ``scene`` (``"settle"`` or ``"detect"``).
+
+    Examples
+    --------
+    >>> placement("settle").name
+    'random'
+    """
+    return {"settle": SETTLE_PLACEMENT, "detect": DETECT_PLACEMENT}[scene]

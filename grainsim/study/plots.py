@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 #: Width of one page column (inches); panels are this wide.
 COLUMN_WIDTH = 3.4
@@ -96,37 +97,89 @@ def plot_grid_memory(rows: list[dict], out: Path) -> Path | None:
                          "grid memory per particle (bytes)", "grid memory")
 
 
+def phase_shares(row: dict, phases: list[str]) -> dict[str, float]:
+    """Fractions of a row's time per step spent in each phase, summing to 1.
+
+    Each phase's time is the median over the repeats, as is the total, so the
+    phases need not add up to the total exactly: the shares are the phase
+    medians divided by their sum.  (The engine's timers cover all but about
+    1 % of a step's wall time, the Python between the kernels, so nothing
+    real is left out; what the medians disagree by is the machine's noise.)
+    """
+    times = {p: max(float(row.get(p) or 0.0), 0.0) for p in phases}
+    total = sum(times.values())
+    return {p: t / total if total > 0 else 0.0 for p, t in times.items()}
+
+
+def _case_label(row: dict, reading: str) -> str:
+    if reading == "ratio":
+        return f"{row['ratio']:g}"
+    return f"{1e3 * row['rmin_m']:g}-{1e3 * row['rmax_m']:g}"
+
+
 def plot_phases(rows: list[dict], out: Path) -> Path | None:
-    """Stacked time per particle-step by phase, for each ratio and grid."""
-    series = _series(rows)
-    if not series:
+    """Share of the time per step by phase, stacked to 1 on a linear axis.
+
+    One panel per reading and distribution; per case, one bar per grid (the
+    second hatched), each stacked from the fractions of :func:`phase_shares`
+    and topped by that grid's total time per particle-step (ns), so that the
+    shares read truthfully (a log axis would not) and the absolute times (on
+    log axes in ``time_vs_ratio.png``) stay at hand.
+    """
+    panels = []
+    for reading in ("ratio", "box"):
+        for distribution, grids in sorted(_series(rows, reading).items()):
+            panels.append((reading, distribution, grids))
+    if not panels:
         return None
     phases = [p for p in PHASE_NAMES if any(r.get(p, 0) for r in rows)]
-    colors = plt.get_cmap("tab10").colors
+    names = [PHASE_NAMES[p] for p in phases]
+    colors = list(plt.get_cmap("tab10").colors[:len(phases)])
+    hatches = ["", "////", "...", "xx"]
     with plt.rc_context(STYLE):
-        fig, axes = _panels(len(series))
-        for ax, (distribution, grids) in zip(axes, sorted(series.items())):
-            labels = sorted(grids)
-            ratios = sorted({r["ratio"] for g in grids.values() for r in g})
+        fig, axes = _panels(len(panels))
+        labels_seen: list[str] = []
+        for ax, (reading, distribution, grids) in zip(axes, panels):
+            labels = sorted(grids, key=lambda s: (s != "center", s))
+            cases = sorted({(r["ratio"], r["rmin_m"], r["rmax_m"]): r for g in grids.values()
+                            for r in g}.items())
+            keys = [key for key, _ in cases]
             width = 0.8 / len(labels)
             for k, label in enumerate(labels):
-                by_ratio = {r["ratio"]: r for r in grids[label]}
-                x = np.arange(len(ratios)) + (k - (len(labels) - 1) / 2) * width
-                bottom = np.zeros(len(ratios))
-                for p, phase in enumerate(phases):
-                    h = np.array([1e9 * by_ratio[q][phase] / by_ratio[q]["n"]
-                                  if q in by_ratio else 0.0 for q in ratios])
-                    ax.bar(x, h, width, bottom=bottom, color=colors[p % 10],
-                           edgecolor="black", linewidth=0.3, hatch=["", "///"][k % 2],
-                           label=PHASE_NAMES[phase] if k == 0 else None)
+                if label not in labels_seen:
+                    labels_seen.append(label)
+                by_case = {(r["ratio"], r["rmin_m"], r["rmax_m"]): r for r in grids[label]}
+                x = np.arange(len(keys)) + (k - (len(labels) - 1) / 2) * width
+                present = [key in by_case for key in keys]
+                shares = [phase_shares(by_case[key], phases) if key in by_case else None
+                          for key in keys]
+                bottom = np.zeros(len(keys))
+                for p, name in enumerate(phases):
+                    h = np.array([s[name] if s else 0.0 for s in shares])
+                    ax.bar(x, h, width, bottom=bottom, color=colors[p],
+                           edgecolor="black", linewidth=0.3,
+                           hatch=hatches[labels_seen.index(label) % len(hatches)])
                     bottom += h
-            ax.set_xticks(np.arange(len(ratios)), [f"{q:g}" for q in ratios])
-            ax.set_yscale("log")
-            ax.set_xlabel("rmax / rmin  (bars, left to right: " + ", ".join(labels) + ")")
-            ax.set_ylabel("time per particle-step (ns)")
-            ax.set_title(f"time by phase: {distribution} radii (hatched: {labels[1]})"
-                         if len(labels) > 1 else f"time by phase: {distribution} radii")
-            ax.legend(ncol=2)
+                for xi, key, here in zip(x, keys, present):
+                    if here:
+                        ns = by_case[key]["ns_per_particle_step"]
+                        ax.text(xi, 1.02, f"{ns:.0f}" if ns >= 100 else f"{ns:.3g}",
+                                ha="center", va="bottom", rotation=90, fontsize=5)
+            ax.set_xticks(np.arange(len(keys)), [_case_label(r, reading) for _, r in cases])
+            ax.set_xlim(-0.6, len(keys) - 0.4)
+            ax.set_ylim(0.0, 1.22)
+            ax.set_yticks(np.linspace(0.0, 1.0, 6))
+            ax.set_xlabel("rmax / rmin" if reading == "ratio" else "rmin-rmax (mm)")
+            ax.set_ylabel("share of the time per step")
+            ax.set_title(f"{distribution} radii, {reading} reading")
+            ax.grid(True, axis="y", alpha=0.3)
+        handles = [Patch(facecolor="white", edgecolor="black", linewidth=0.3,
+                         hatch=hatches[i % len(hatches)]) for i in range(len(labels_seen))]
+        handles += [Patch(facecolor=c, edgecolor="black", linewidth=0.3) for c in colors]
+        fig.legend(handles, [f"grid {label}" for label in labels_seen] + names,
+                   loc="outside lower center", ncol=min(len(handles), 5), frameon=False)
+        fig.suptitle("Share of the time per step by phase (one bar per grid; number above: "
+                     "total ns per particle-step)", fontsize=8)
         path = out / "phases.png"
         fig.savefig(path, dpi=DPI)
         plt.close(fig)

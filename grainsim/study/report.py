@@ -11,6 +11,7 @@ from importlib import metadata
 from pathlib import Path
 
 from .cases import SweepOptions
+from .placement import placement
 from .plots import write_plots
 
 READING_TEXT = {
@@ -23,16 +24,14 @@ READING_TEXT = {
 }
 SCENE_TEXT = {
     "settle": "DEM steps (Hertz–Mindlin with tangential history) of the settle scene: the "
-              "settle scene's material, floor and four side walls (open top) and gravity, with "
-              "spheres of the chosen distribution placed at random without overlap (at most "
-              "1 % of the smaller radius; the smaller sphere of an overlapping pair draws again, "
-              "so the largest settle first) and "
-              "listed in cell order. (The built-in lattice start is spaced by 2 rmax, which "
-              "puts one sphere per 1-Particle:1-Cell cell whatever the distribution and would "
-              "hide the seed's critical cases.)",
-    "detect": "contact detection only, on random packings (centres uniform in a cube, spheres "
-              "free to overlap); each step is one full grid build and pair search.",
+              "settle scene's material, floor and four side walls (open top) and gravity.",
+    "detect": "contact detection only; each step is one full grid build and pair search.",
 }
+
+
+#: Below this many particles a sweep's times are dominated by fixed costs per step
+#: (Python, starting the threads of each parallel loop): report.md says so.
+SMOKE_PARTICLES = 20_000
 
 
 def _versions() -> str:
@@ -129,6 +128,51 @@ def winners(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _same_input_key(row: dict) -> tuple | None:
+    """Cases whose inputs are identical share this key: one radius, same box, steps, seed.
+
+    With rmin == rmax every distribution gives the same radii, and the start
+    depends only on the radii, the box and the seed, so such cases of
+    different distributions (in the ``ratio`` reading) are the same run.
+    """
+    if row["rmin_m"] != row["rmax_m"]:
+        return None
+    return (row["scene"], row["n"], row["rmin_m"], row["box_side_m"], row["steps"],
+            row["repeats"], row["seed"], row["skin_m"], row["grid_label"])
+
+
+def repeatability(rows: list[dict]) -> str:
+    """Cases run twice under other names (identical inputs): their times side by side.
+
+    They are the sweep's check that a case's time does not depend on where it
+    runs in the sweep (the first case once read ~3x slow before warm-up ran at
+    full size).
+    """
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for row in rows:
+        key = _same_input_key(row)
+        if key is not None:
+            groups[key].append(row)
+    lines = []
+    for key, group in sorted(groups.items(), key=lambda item: item[1][0]["case_index"]):
+        if len(group) < 2:
+            continue
+        group.sort(key=lambda r: r["case_index"])
+        times = [r["ns_per_particle_step"] for r in group]
+        same = len({r["state_digest"] for r in group}) == 1
+        cases = ", ".join(f"{r['distribution']} {r['reading']} (case {r['case_index']}): "
+                          f"{r['ns_per_particle_step']:.4g}" for r in group)
+        lines.append(f"- `{key[-1]}`, rmin = rmax = {1e3 * key[2]:.3g} mm: {cases} ns per "
+                     f"particle-step (median of {key[5]}); max/min {max(times) / min(times):.2f}"
+                     + ("; same final state." if same else "; DIFFERENT final states."))
+    if not lines:
+        return ("(no two cases of this sweep have identical inputs; a sweep with rmin = rmax "
+                "and two distributions in the `ratio` reading has some.)")
+    return ("Cases with identical inputs under different names (rmin = rmax: every "
+            "distribution gives the same radii), run at different positions in the sweep; "
+            "their times should agree to within the machine's noise.\n\n" + "\n".join(lines))
+
+
 def write_report(result, options: SweepOptions, scheduler: str | None = None) -> Path:
     """Write ``report.md`` and the plots into ``result.out``; returns the report's path."""
     out = Path(result.out)
@@ -158,7 +202,12 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         "",
         "## What was run",
         "",
+        *([f"**Smoke-sized run** (N = {options.n:,} < {SMOKE_PARTICLES:,}, as "
+           f"`grainsim compare --quick`): it checks that the pipeline runs and the grids "
+           f"agree; its times are dominated by fixed costs per step and do not compare the "
+           f"grids.", ""] if options.n < SMOKE_PARTICLES else []),
         f"- Scene: {SCENE_TEXT[options.scene]}",
+        f"- Start: {placement(options.scene).note}",
         f"- N = {options.n:,} particles, {options.steps} timed steps per case and grid, "
         f"{options.repeats} repeat(s) (median), skin = {options.skin:g} x rmax "
         f"(0: grid rebuilt every step), target solid fraction "
@@ -167,8 +216,11 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         f"{options.large_fraction:g} of the particles large, by number).",
         f"- Grids: {', '.join(labels)}; `overlap` uses its cost-model cell size, "
         f"`overlap@F` a cell of F x 2 rmin.",
-        "- Times per step exclude the initial state and the first pair list; kernels are "
-        "compiled before timing. Tests and memory are those of one search on the final state.",
+        "- Times per step exclude the initial state and the first pair list. Before its "
+        "first timed case each grid compiles its kernels and runs that case once untimed at "
+        "the sweep's N (see Repeatability). Tests and memory are those of one search on the "
+        "final state; contacts per particle are 2 x touching pairs / N at the end of the "
+        "timed steps.",
         "",
         *[f"{READING_TEXT[r]}\n" for r in options.readings if r in readings],
         "## Machine",
@@ -184,6 +236,10 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         "## Who wins where",
         "",
         winners(rows),
+        "",
+        "## Repeatability",
+        "",
+        repeatability(rows),
         "",
         "## Results",
         "",
