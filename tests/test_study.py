@@ -258,6 +258,27 @@ def test_placement_is_one_swappable_function_and_the_report_says_so(tmp_path, mo
     assert "settle_packing" in placement.placement("settle").note
 
 
+def test_other_load_is_measured_over_long_enough_intervals(tmp_path):
+    import time
+
+    with measure._OtherLoad() as short:
+        pass
+    assert short.value is None  # too short to tell from 10 ms ticks
+    with measure._OtherLoad() as load:
+        end = time.perf_counter() + measure.MIN_LOAD_INTERVAL
+        while time.perf_counter() < end:  # our own CPU use is not counted as others'
+            pass
+    assert load.value is None or load.value >= 0.0
+    from grainsim.study.report import contention
+
+    rows = [{"other_load_cores": "", "case_index": 0, "grid_label": "center"}]
+    assert "unknown" in contention(rows)
+    rows += [{"other_load_cores": 0.9, "case_index": 1, "grid_label": "overlap"},
+             {"other_load_cores": 0.0, "case_index": 1, "grid_label": "center"}]
+    text = contention(rows)
+    assert "1 of 2 timed rows" in text and "case 1, `overlap`" in text
+
+
 def test_phase_shares_sum_to_one():
     row = {"time_per_step_s": 10.0, "grid_build_s": 2.0, "pair_search_s": 5.0, "forces_s": 1.0,
            "walls_s": 0.0}

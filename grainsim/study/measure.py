@@ -7,6 +7,7 @@ returns the case's rows of ``results.csv`` (see :mod:`grainsim.study.results`).
 from __future__ import annotations
 
 import hashlib
+import os
 import platform
 import statistics
 import threading
@@ -47,6 +48,46 @@ def initial_state(case: Case) -> tuple[np.ndarray, np.ndarray]:
     return placement(case.scene).place(case.radii(), case.box_side, case.seed + 1)
 
 
+#: Shortest timed interval (s) over which the load of other processes is estimated.
+MIN_LOAD_INTERVAL = 0.1
+
+
+class _OtherLoad:
+    """CPU cores other processes keep busy over an interval: the machine's busy time
+    (``/proc/stat``) less this process's CPU time, over the wall time.
+
+    ``value`` is None where ``/proc/stat`` cannot be read (not Linux) or the
+    interval is shorter than :data:`MIN_LOAD_INTERVAL` (the counters tick every 10 ms).
+    """
+
+    def __enter__(self):
+        self._start = self._sample()
+        return self
+
+    def __exit__(self, *exc):
+        end = self._sample()
+        self.value = None
+        if self._start is not None and end is not None \
+                and end[0] - self._start[0] >= MIN_LOAD_INTERVAL:
+            wall = end[0] - self._start[0]
+            other = (end[1] - self._start[1]) - (end[2] - self._start[2])
+            self.value = max(0.0, other / wall)
+        return False
+
+    @staticmethod
+    def _sample() -> tuple[float, float, float] | None:
+        try:
+            with open("/proc/stat") as handle:
+                fields = [int(v) for v in handle.readline().split()[1:]]
+            hertz = os.sysconf("SC_CLK_TCK")
+        except (OSError, ValueError):
+            return None
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        busy = (sum(fields[:8]) - idle) / hertz  # user..steal, guests are in user
+        own = os.times()
+        return time.perf_counter(), busy, own.user + own.system
+
+
 def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """The pairs of ``contacts`` that touch (:func:`grainsim.contact.touch.touching`)."""
     pairs = contacts.pairs
@@ -78,13 +119,16 @@ def _warm_up(case: Case, variant: GridVariant, runner, positions: np.ndarray,
              radii: np.ndarray) -> bool:
     """One untimed run of ``case`` with ``variant``, the first time this grid meets this N.
 
-    Compiling on a tiny scene is not enough: the first run at the sweep's
-    size still pays for growing the heap and faulting in its pages, starting
-    Numba's threads on real work, and loading the kernels only a full-size
-    run calls; it read about 3x slower than the same configuration run later
-    in the sweep.  So the first case of every (scene, grid, N) in a process,
-    a Dask worker's included, is run once untimed with exactly the inputs
-    of its timed repeats.
+    Compiling on a tiny scene is not enough: the engine runs a scene of fewer
+    than :data:`grainsim.simulation.SERIAL_BELOW` particles on one thread,
+    its spheres do not touch (so no tangential history is ever carried, and
+    that kernel was first loaded inside the first timed repeat), and it
+    touches little memory.  So the first case of every (scene, grid, N) in a
+    process, a Dask worker's included, is run once untimed with exactly the
+    inputs of its timed repeats: every kernel that case calls is loaded, the
+    heap has grown and Numba's threads have run the real loops before the
+    clock starts.  (What is left between identical cases is the machine:
+    see the ``other_load_cores`` column.)
 
     Returns
     -------
@@ -157,15 +201,19 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         placement_seconds = time.perf_counter() - t0
         runner = _run_detect if case.scene == "detect" else _run_dem
         outcomes = []
+        loads = []
         for variant in variants:
             _warm_up(case, variant, runner, positions, radii)
-            repeats = [runner(case, variant, positions, radii) for _ in range(case.repeats)]
+            with _OtherLoad() as load:
+                repeats = [runner(case, variant, positions, radii)
+                           for _ in range(case.repeats)]
             outcomes.append(repeats)
+            loads.append(load.value)
         layer = numba.threading_layer()
     reference_pairs = outcomes[0][0][3]
     reference_state = _digest(outcomes[0][0][4])
     rows = []
-    for variant, repeats in zip(variants, outcomes):
+    for variant, repeats, load in zip(variants, outcomes, loads):
         seconds, phases, rebuilds, pairs, final, stats = repeats[0]
         mismatched = _compare(pairs, reference_pairs)
         same_state = _digest(final) == reference_state
@@ -185,6 +233,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
             "grid_label": variant.label, "cell_size_m": stats.get("cell_size", ""),
             "cell_size_source": stats.get("cell_size_source", "default"),
             "threads": used_threads, "threading_layer": layer, "host": platform.node(),
+            "other_load_cores": "" if load is None else round(load, 3),
             "time_per_step_s": step, "ns_per_particle_step": 1e9 * step / n,
             "rebuilds": rebuilds,
             "candidates_per_particle": candidates / n,

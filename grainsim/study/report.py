@@ -29,9 +29,35 @@ SCENE_TEXT = {
 }
 
 
+#: Other processes' CPU use (cores) above which a case's times are flagged as disturbed.
+BUSY_CORES = 0.2
+
 #: Below this many particles a sweep's times are dominated by fixed costs per step
 #: (Python, starting the threads of each parallel loop): report.md says so.
 SMOKE_PARTICLES = 20_000
+
+
+def _load(row: dict) -> float | None:
+    value = row.get("other_load_cores", "")
+    return None if value in ("", None) else float(value)
+
+
+def contention(rows: list[dict]) -> str:
+    """One line: how busy other processes kept the machine while cases were timed."""
+    loads = [(_load(r), r) for r in rows if _load(r) is not None]
+    if not loads:
+        return ("- Load of other processes while timing: unknown (no /proc/stat, or every "
+                "case too short to tell).")
+    busy = [(v, r) for v, r in loads if v > BUSY_CORES]
+    most, row = max(loads, key=lambda item: item[0])
+    text = (f"- Other processes kept {sum(v for v, _ in loads) / len(loads):.2f} CPU cores "
+            f"busy on average while cases were timed (most {most:.2f}: case "
+            f"{row['case_index']}, `{row['grid_label']}`); ")
+    if busy:
+        return text + (f"**{len(busy)} of {len(loads)} timed rows ran beside more than "
+                       f"{BUSY_CORES:g} busy cores and their times are disturbed** (column "
+                       f"`other_load_cores`); rerun on a quiet machine before trusting them.")
+    return text + "no timed row ran beside more than " + f"{BUSY_CORES:g} busy cores."
 
 
 def _versions() -> str:
@@ -145,8 +171,8 @@ def repeatability(rows: list[dict]) -> str:
     """Cases run twice under other names (identical inputs): their times side by side.
 
     They are the sweep's check that a case's time does not depend on where it
-    runs in the sweep (the first case once read ~3x slow before warm-up ran at
-    full size).
+    runs in the sweep (warm-up, issue 13) nor on what else the machine ran
+    (each time is shown with the ``other_load_cores`` of its row).
     """
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for row in rows:
@@ -161,7 +187,9 @@ def repeatability(rows: list[dict]) -> str:
         times = [r["ns_per_particle_step"] for r in group]
         same = len({r["state_digest"] for r in group}) == 1
         cases = ", ".join(f"{r['distribution']} {r['reading']} (case {r['case_index']}): "
-                          f"{r['ns_per_particle_step']:.4g}" for r in group)
+                          f"{r['ns_per_particle_step']:.4g}"
+                          + ("" if _load(r) is None else f" [{_load(r):.2f} cores busy "
+                             f"elsewhere]") for r in group)
         lines.append(f"- `{key[-1]}`, rmin = rmax = {1e3 * key[2]:.3g} mm: {cases} ns per "
                      f"particle-step (median of {key[5]}); max/min {max(times) / min(times):.2f}"
                      + ("; same final state." if same else "; DIFFERENT final states."))
@@ -232,6 +260,7 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         f"- {_versions()}",
         f"- Numba threads: {', '.join(map(str, threads))}; threading layer: "
         f"{', '.join(layers)}",
+        contention(rows),
         "",
         "## Who wins where",
         "",

@@ -37,6 +37,9 @@ COLUMNS: dict[str, str] = {
     "cell_size_source": "where the cell size came from: default / cost model / given",
     "threads": "Numba threads used",
     "threading_layer": "Numba threading layer in use (tbb, omp or workqueue)",
+    "other_load_cores": "CPU cores kept busy by other processes while this grid's repeats "
+                        "were timed (mean, from /proc/stat; blank where unknown or timed for "
+                        "under 0.1 s); above about 0.2 the times are disturbed",
     "host": "machine that ran the case",
     "time_per_step_s": "wall time per step (s), median over repeats",
     "ns_per_particle_step": "time_per_step_s / n, in nanoseconds",
@@ -73,8 +76,8 @@ COLUMNS: dict[str, str] = {
 TIMING_COLUMNS = ("time_per_step_s", "ns_per_particle_step", "grid_build_s", "pair_search_s",
                   "history_s", "forces_s", "walls_s", "integration_s", "reorder_s",
                   "placement_s")
-#: Columns that describe where a case ran rather than what it found.
-RUN_COLUMNS = ("host", "threading_layer", "case_index")
+#: Columns that describe where and beside what a case ran rather than what it found.
+RUN_COLUMNS = ("host", "threading_layer", "case_index", "other_load_cores")
 
 
 class ResultsFormatError(ValueError):
