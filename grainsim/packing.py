@@ -1,13 +1,20 @@
-"""Random sphere packings for demonstrations, studies and benchmarks.
+"""Sphere packings for demonstrations, studies, benchmarks and scenes.
 
-These are *random* placements (spheres may overlap), the standard input for
-measuring contact detection: centres uniform in a cube sized for a given solid
-fraction, radii drawn from a named distribution.
+- :func:`random_radii`, :func:`random_packing`, :func:`cube_side`: *random*
+  placements (spheres may overlap), the standard input for measuring contact
+  detection: centres uniform in a cube sized for a given solid fraction, radii
+  drawn from a named distribution.
+- :func:`dense_packing`: a dense random packing without overlaps of given
+  radii in a box (its home is :mod:`grainsim.packing_dense`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from .packing_dense import dense_packing
+
+__all__ = ["DISTRIBUTIONS", "cube_side", "dense_packing", "random_packing", "random_radii"]
 
 #: Radius distributions understood by :func:`random_radii`.
 DISTRIBUTIONS = ("uniform", "bidisperse", "volume", "lognormal")

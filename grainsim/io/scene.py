@@ -25,9 +25,16 @@ or generated:
     the box.
     ``arrangement`` : ``"lattice"`` (a jittered simple cubic lattice of
     spacing ``2 r_max (1 + gap)``, filled x first, then y, then z from the
-    bottom of the region; no two spheres touch) or ``"random"`` (centres
-    uniform in the region, spheres may overlap).  Default ``"lattice"``.
-    ``gap`` : lattice gap, > 0.  Default 0.1.
+    bottom of the region; no two spheres touch), ``"random"`` (centres
+    uniform in the region, spheres may overlap) or ``"dense"`` (a dense random
+    packing of the whole region, :func:`grainsim.packing.dense_packing` with
+    every face of the region a wall: each sphere wholly inside the region, no
+    two overlapping by more than 0.005 of the smaller radius; the region's
+    solid fraction, the spheres' volume over its volume, is what is reached,
+    so size the region for it: up to about 0.6 for equal spheres, more for
+    wide distributions; a region too small for its spheres is an error).
+    Default ``"lattice"``.
+    ``gap`` : lattice gap, > 0 (``"lattice"`` only).  Default 0.1.
     ``seed`` : int.  Default 0.
     ``velocity`` : 3 numbers (m/s), initial velocity of every particle.
     Default ``[0, 0, 0]``.

@@ -1,7 +1,7 @@
 """The particles a scene starts from: generated from its ``[particles]`` table, or read.
 
 :func:`generate_particles` makes the particles of a generation table (seeded
-radii, a jittered lattice or random centres); :func:`initial_particles` reads
+radii, a jittered lattice, random centres or a dense packing); :func:`initial_particles` reads
 a particle file (:mod:`grainsim.io.particles_file`) or generates them, then
 checks them against the scene (inside the box, known types).
 """
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..packing import random_radii
+from ..packing import dense_packing, random_radii
 from ..scenes import lattice_shape, separated_lattice
 from .errors import SceneError
 from .particles_file import ParticleData, load_particles
@@ -26,7 +26,9 @@ def generate_particles(spec: dict) -> ParticleData:
 
     Radii come from :func:`grainsim.packing.random_radii` with ``seed``; lattice
     jitter (:func:`grainsim.scenes.separated_lattice`) and random centres from
-    ``numpy.random.default_rng(seed + 1)``.
+    ``numpy.random.default_rng(seed + 1)``; a dense packing is
+    :func:`grainsim.packing.dense_packing` of the region, every face a wall,
+    with seed ``seed + 1``.
 
     Parameters
     ----------
@@ -37,6 +39,12 @@ def generate_particles(spec: dict) -> ParticleData:
     -------
     ParticleData
         In generation order; no angular velocities.
+
+    Raises
+    ------
+    ValueError
+        From :func:`~grainsim.packing.dense_packing` when the region is too
+        small for a dense packing of the spheres.
     """
     count, radius, seed = spec["count"], spec["radius"], spec["seed"]
     radii = random_radii(count, radius["min"], radius["max"], radius["distribution"],
@@ -47,6 +55,8 @@ def generate_particles(spec: dict) -> ParticleData:
     if spec["arrangement"] == "lattice":
         shape = lattice_shape(hi - lo, r_max, spec["gap"])
         positions = separated_lattice(lo, shape, r_max, spec["gap"], rng, count)
+    elif spec["arrangement"] == "dense":
+        positions = dense_packing(radii, (lo, hi), seed=seed + 1)
     else:
         positions = rng.uniform(lo + r_max, hi - r_max, size=(count, 3))
     velocities = np.tile(np.asarray(spec["velocity"], dtype=np.float64), (count, 1))
@@ -110,8 +120,9 @@ def initial_particles(ctx: SceneContext, config: dict) -> ParticleData:
     Raises
     ------
     SceneError
-        For a bad particle file (naming file and line), or particles outside
-        the box or of unknown types.
+        For a bad particle file (naming file and line), particles outside
+        the box or of unknown types, or a region too small for a dense
+        packing of its spheres.
     """
     spec = config["particles"]
     if "file" in spec:
@@ -119,6 +130,14 @@ def initial_particles(ctx: SceneContext, config: dict) -> ParticleData:
         particles = load_particles(source)
     else:
         source = None
-        particles = generate_particles(spec)
+        try:
+            particles = generate_particles(spec)
+        except ValueError as error:
+            if spec["arrangement"] != "dense":
+                raise
+            raise ctx.error("particles.arrangement",
+                            f"no dense packing of {spec['count']} particles in the region "
+                            f"lo={spec['region']['lo']} hi={spec['region']['hi']}: "
+                            f"{error}") from None
     check_particles(ctx, particles, config, source)
     return particles

@@ -30,7 +30,7 @@ _MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "
                   "normal_stiffness", "tangential_stiffness")
 _MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
 _GENERATE_KEYS = ("count", "radius", "region", "arrangement", "gap", "seed", "velocity", "type")
-_ARRANGEMENTS = ("lattice", "random")
+_ARRANGEMENTS = ("lattice", "random", "dense")
 _OUTPUT_STREAMS = ("vtk", "log", "checkpoint")
 #: Rows of the CSV log over a run when ``[output.log]`` is not given.
 DEFAULT_LOG_ROWS = 100
