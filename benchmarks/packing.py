@@ -11,7 +11,9 @@ case's box solid fraction (``--fractions``; total sphere volume / box volume),
 at N = 10,000 and 100,000, for each thread count, ``--repeats`` times with
 seeds 0, 1, ...  Reported per row: the median wall time of ``dense_packing``
 (validation to result), its iterations and neighbour searches, the worst
-overlap, and the **bulk solid fraction**: the solid volume inside the cube
+overlap (a box too small for its spheres reads ``jammed k/n``: ``k`` of the
+``n`` seeds raised :class:`~grainsim.packing.PackingError`), and the **bulk
+solid fraction**: the solid volume inside the cube
 shrunk by ``3 d`` on every face, over that region's volume, where ``d`` is the
 Sauter mean diameter ``sum d^3 / sum d^2`` (the diameter for equal spheres).
 The solid volume is computed per sphere: ``4/3 pi r^3`` for spheres wholly
@@ -44,7 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numba  # noqa: E402
 
 import grainsim  # noqa: E402
-from grainsim.packing import cube_side, dense_packing, random_radii  # noqa: E402
+from grainsim.packing import PackingError, cube_side, dense_packing, random_radii  # noqa: E402
 
 #: name -> (rmin, rmax, random_radii distribution)
 CASES = {"mono": (1.0, 1.0, "uniform"), "uniform-5": (1.0, 5.0, "uniform"),
@@ -143,10 +145,14 @@ def run_case(name: str, n: int, fraction: float, seed: int) -> dict:
     side = cube_side(radii, fraction)
     lo, hi = np.zeros(3), np.full(3, side)
     t0 = time.perf_counter()
-    positions, stats = dense_packing(radii, (lo, hi), seed=seed, return_stats=True)
+    try:
+        positions, stats = dense_packing(radii, (lo, hi), seed=seed, return_stats=True)
+    except PackingError as error:     # jammed: the row says so
+        return dict(error.stats, seconds=time.perf_counter() - t0, bulk=float("nan"),
+                    region=float("nan"), failed=True)
     seconds = time.perf_counter() - t0
     bulk, region = bulk_fraction(positions, radii, lo, hi)
-    return dict(stats, seconds=seconds, bulk=bulk, region=region)
+    return dict(stats, seconds=seconds, bulk=bulk, region=region, failed=False)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,10 +190,16 @@ def main(argv: list[str] | None = None) -> int:
                     med = {k: float(np.median([r[k] for r in runs]))
                            for k in ("seconds", "bulk", "region", "iterations", "searches",
                                      "worst_overlap")}
+                    failed = sum(r["failed"] for r in runs)
                     spread = (f"{min(r['bulk'] for r in runs):.3f}-"
                               f"{max(r['bulk'] for r in runs):.3f}")
+                    bulk = f"{med['bulk']:.3f}"
+                    if failed:
+                        reached = max(r.get("reached_fraction", 0.0) for r in runs)
+                        bulk = f"jammed {failed}/{len(runs)} (at {reached:.3f})"
+                        spread = "PackingError"
                     row = [name, f"{n:,}", str(threads), f"{fractions[name]:.2f}",
-                           f"{med['bulk']:.3f}", f"{med['region']:.1f}",
+                           bulk, f"{med['region']:.1f}",
                            f"{med['seconds']:.1f}", f"{med['iterations']:.0f}",
                            f"{med['searches']:.0f}", f"{med['worst_overlap']:.4f}"]
                     if args.markdown:

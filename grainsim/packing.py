@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .packing_dense import dense_packing
+from .packing_dense import PackingError, dense_packing
 
-__all__ = ["DISTRIBUTIONS", "cube_side", "dense_packing", "random_packing", "random_radii"]
+__all__ = ["DISTRIBUTIONS", "PackingError", "cube_side", "dense_packing", "random_packing",
+           "random_radii"]
 
 #: Radius distributions understood by :func:`random_radii`.
 DISTRIBUTIONS = ("uniform", "bidisperse", "volume", "lognormal")

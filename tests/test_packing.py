@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import grainsim
+import grainsim.packing_dense
 from grainsim.io import SceneError, parse_scene
-from grainsim.packing import cube_side, dense_packing, random_radii
+from grainsim.packing import PackingError, cube_side, dense_packing, random_radii
 from grainsim.physics import FACES
 from grainsim.threads import threads
 
@@ -103,9 +104,11 @@ def test_tolerance_and_a_single_sphere():
 
 
 # ---- seeded, thread-independent -----------------------------------------------------
-def test_deterministic_for_a_seed_with_any_thread_count():
-    radii = random_radii(3000, 1.0, 4.0, seed=8)
-    box = cube(radii, 0.58, height=1.5)
+def test_deterministic_for_a_seed_with_any_thread_count(monkeypatch):
+    radii = random_radii(2500, 1.0, 4.0, seed=8)          # two search chunks of 2048
+    box = cube(radii, 0.5, height=1.5)
+    serial = dense_packing(radii, box, walls=SETTLE_WALLS, seed=9)   # small: one thread
+    monkeypatch.setattr(grainsim.packing_dense, "PARALLEL_FROM", 0)   # the parallel kernel
     with threads(1):
         one = dense_packing(radii, box, walls=SETTLE_WALLS, seed=9)
     with threads(2):
@@ -113,6 +116,7 @@ def test_deterministic_for_a_seed_with_any_thread_count():
     again = dense_packing(radii, box, walls=SETTLE_WALLS, seed=9)
     np.testing.assert_array_equal(one, two)
     np.testing.assert_array_equal(one, again)
+    np.testing.assert_array_equal(one, serial)
     other = dense_packing(radii, box, walls=SETTLE_WALLS, seed=10)
     assert not np.array_equal(one, other)
     assert_packed(other, radii, box, SETTLE_WALLS)
@@ -174,8 +178,13 @@ def test_bad_input_is_a_value_error(radii, box, options, match):
 def test_an_impossible_target_stops_and_says_what_it_reached():
     radii = np.full(500, 1.0)
     box = cube(radii, 0.70)              # far above random close packing
-    with pytest.raises(ValueError) as error:
+    with pytest.raises(PackingError) as error:          # a ValueError
         dense_packing(radii, box)
+    assert isinstance(error.value, ValueError)
+    stats = error.value.stats
+    assert stats["solid_fraction"] == pytest.approx(0.70)
+    assert 0.5 < stats["reached_fraction"] < 0.70 and stats["worst_overlap"] > 0.005
+    assert stats["iterations"] < grainsim.packing_dense.DEFAULT_MAX_ITERATIONS
     message = str(error.value)
     assert "no packing within max_overlap=0.005 for solid fraction 0.7000" in message
     assert "stopped after" in message and "no progress" in message
