@@ -159,7 +159,8 @@ def _same_input_key(row: dict) -> tuple | None:
 
     With rmin == rmax every distribution gives the same radii, and the start
     depends only on the radii, the box and the seed, so such cases of
-    different distributions (in the ``ratio`` reading) are the same run.
+    different distributions (and readings, where their boxes agree) are the
+    same run.
     """
     if row["rmin_m"] != row["rmax_m"]:
         return None
@@ -195,7 +196,7 @@ def repeatability(rows: list[dict]) -> str:
                      + ("; same final state." if same else "; DIFFERENT final states."))
     if not lines:
         return ("(no two cases of this sweep have identical inputs; a sweep with rmin = rmax "
-                "and two distributions in the `ratio` reading has some.)")
+                "and two distributions has some.)")
     return ("Cases with identical inputs under different names (rmin = rmax: every "
             "distribution gives the same radii), run at different positions in the sweep; "
             "their times should agree to within the machine's noise.\n\n" + "\n".join(lines))
