@@ -39,10 +39,7 @@ from .observables import validate_region
 from .packing import DISTRIBUTIONS, random_radii
 from .physics.materials import sphere_mass
 
-__all__ = ["Insertion", "INSERTION_COUNTERS"]
-
-#: Counters of an insertion kept in the state dict, in this order.
-INSERTION_COUNTERS = ("inserted", "inserted_mass", "missed", "batches")
+__all__ = ["Insertion"]
 
 
 def _positive(name: str, value: Any, allow_none: bool = True) -> float | None:
@@ -205,11 +202,6 @@ class Insertion:
                 "attempts": self.attempts, "name": self.name}
 
     @property
-    def counters(self) -> tuple[int, float, int, int]:
-        """``(inserted, inserted_mass, missed, batches)``."""
-        return self.inserted, self.inserted_mass, self.missed, self.batches
-
-    @property
     def finished(self) -> bool:
         """Whether its count or mass is reached (no further particle is due).
 
@@ -233,19 +225,17 @@ class Insertion:
         first = math.ceil(self.start / dt - 1e-9)
         return step >= first and (step - first) % self.every == 0
 
-    def batch(self, step: int, dt: float, density: float, box_lo: np.ndarray,
-              box_hi: np.ndarray, wall_axis: np.ndarray, wall_upper: np.ndarray,
-              positions: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                                  np.ndarray]:
-        """Place this batch's particles; updates the counters.
+    def batch(self, dt: float, box_lo: np.ndarray, box_hi: np.ndarray, wall_axis: np.ndarray,
+              wall_upper: np.ndarray, positions: np.ndarray, radii: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Place the batch due now (:meth:`due`); updates the counters.
+
+        The insertion must be attached to a simulation (its :attr:`density` set).
 
         Parameters
         ----------
-        step : int
-            Step count after which the batch runs.
         dt : float
-        density : float
-            Density of the inserted material (kg/m^3).
+            The simulation's time step (s).
         box_lo, box_hi : (3,) float64
         wall_axis, wall_upper : (W,)
             The walls (:attr:`grainsim.physics.walls.Box.wall_axis`, ``wall_upper``).
@@ -258,14 +248,16 @@ class Insertion:
         radii : (K,) float64
         velocities : (K, 3) float64
         """
+        density = self.density
+        if density is None:
+            raise ValueError(f"{self!r} is not attached to a simulation")
         rng = np.random.default_rng([self.seed, self.batches])
         self.batches += 1
-        self._dt = dt
         interval = self.every * dt
         # Due so far: at the rate for every interval begun, capped by the totals.
-        elapsed = min((self.batches) * interval,
+        elapsed = min(self.batches * interval,
                       (self.stop - self.start) if self.stop is not None else math.inf)
-        want_r = self._draw_radii(rng, elapsed, density)
+        want_r = self._draw_radii(rng, elapsed, interval, density)
         lo = np.maximum(self.lo, box_lo)
         hi = np.minimum(self.hi, box_hi)
         placed_x, placed_r = self._place(rng, want_r, lo, hi, box_lo, box_hi, wall_axis,
@@ -273,11 +265,12 @@ class Insertion:
         self.missed += len(want_r) - len(placed_r)
         self.inserted += len(placed_r)
         self.inserted_mass += float(np.sum(sphere_mass(placed_r, density)))
-        velocities = self.velocity + (rng.normal(0.0, self.velocity_spread, placed_x.shape)
-                                      if self.velocity_spread > 0 else 0.0)
-        return placed_x, placed_r, np.ascontiguousarray(velocities * np.ones_like(placed_x))
+        velocities = np.broadcast_to(self.velocity, placed_x.shape).copy()
+        if self.velocity_spread > 0:
+            velocities += rng.normal(0.0, self.velocity_spread, placed_x.shape)
+        return placed_x, placed_r, velocities
 
-    def _draw_radii(self, rng: np.random.Generator, elapsed: float,
+    def _draw_radii(self, rng: np.random.Generator, elapsed: float, interval: float,
                     density: float) -> np.ndarray:
         """Radii of the particles due now, in insertion order."""
         spec = self.radius
@@ -286,7 +279,7 @@ class Insertion:
         # A backlog (particles that did not fit before) is retried at most one
         # batch's worth at a time, so a full region costs no more per batch.
         per_batch = (self.rate if self.rate is not None else self.mass_rate / mean_mass) * \
-            self.every * self._dt
+            interval
         cap = 2 * int(math.ceil(per_batch)) + 1
         if self.rate is not None:
             due = min(int(math.floor(self.rate * elapsed + 1e-9)) - self.inserted, cap)

@@ -34,6 +34,7 @@ only when the step is sound, so when a step fails (non-finite values, or an over
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 import weakref
@@ -226,21 +227,24 @@ def _grown(array: np.ndarray, rows: int) -> np.ndarray:
 
     When ``array`` is the first rows of a larger buffer (made here before), the
     result is a longer view of it: nothing is copied.  Otherwise a buffer half
-    as large again (or ``rows``, if more) is made and ``array`` copied in once.
+    as large again as the old one (or ``rows``, if more) is made and ``array``
+    copied in once.
     """
     base = array.base
-    if isinstance(base, np.ndarray) and base.dtype == array.dtype and \
-            base.shape[1:] == array.shape[1:] and base.shape[0] >= rows and \
-            base.ctypes.data == array.ctypes.data and base.flags.c_contiguous:
+    prefix = isinstance(base, np.ndarray) and base.dtype == array.dtype and \
+        base.shape[1:] == array.shape[1:] and base.ctypes.data == array.ctypes.data and \
+        base.flags.c_contiguous
+    capacity = base.shape[0] if prefix else array.shape[0]
+    if prefix and capacity >= rows:
         return base[:rows]
-    buffer = np.empty((max(rows, array.shape[0] + array.shape[0] // 2 + 16),)
-                      + array.shape[1:], array.dtype)
+    buffer = np.empty((max(rows, capacity + capacity // 2 + 16),) + array.shape[1:],
+                      array.dtype)
     buffer[:array.shape[0]] = array
     return buffer[:rows]
 
 
-#: Keys of a state dict: name -> (dtype kind, shape with N, M, W for particles,
-#: pairs and walls; () for a scalar).
+#: Array keys of a state dict: name -> (dtype kind, shape with N, M, W, K, J for
+#: particles, pairs, walls, outlets and insertions).
 _STATE_ARRAYS = {
     "ids": ("i", ("N",)), "radii": ("f", ("N",)), "types": ("i", ("N",)),
     "active": ("b", ("N",)), "positions": ("f", ("N", 3)), "velocities": ("f", ("N", 3)),
@@ -344,14 +348,18 @@ class Simulation:
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
                  outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = ()
                  ) -> None:
-        self._construct(positions, radii, velocities, angular_velocities, box, walls,
-                        material, types, frozen, wall_material, model, grid, cell_size, skin,
-                        dt, gravity, max_overlap, reorder_every, threads, outlets, insertions)
+        self._construct(positions, radii, velocities=velocities,
+                        angular_velocities=angular_velocities, box=box, walls=walls,
+                        material=material, types=types, frozen=frozen,
+                        wall_material=wall_material, model=model, grid=grid,
+                        cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
+                        max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
+                        outlets=outlets, insertions=insertions)
         self._check_placement()
         for insertion in self._insertions:  # batches due at the start (start=0)
             self._run_insertion(insertion)
 
-    def _construct(self, positions, radii, velocities, angular_velocities, box, walls,
+    def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
                    material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
                    gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
@@ -382,6 +390,8 @@ class Simulation:
                                      f"lacks them")
 
         if box is None:
+            if n == 0:
+                raise ValueError("a simulation with no particles needs a box (lo, hi)")
             box = ((x - r[:, None]).min(axis=0), (x + r[:, None]).max(axis=0))
         self.box = Box.make(box, walls)
         g = np.asarray(gravity, dtype=np.float64)
@@ -467,6 +477,8 @@ class Simulation:
         self._history_current = 0
         self._writers: list[WriterEntry] = []
         self._ready = False
+        # Kernel passes the observables share at one state (see _state_changed).
+        self._observed: dict[str, Any] = {}
         # Who left and when: step of removal (-1: present) and by what (-2: an open
         # face, k >= 0: outlet k), internal order; totals per outlet.
         self._removed_step = np.full(n, -1, np.int64)
@@ -638,6 +650,11 @@ class Simulation:
           build (the next rebuild happens exactly when it would have);
         - ``internal_order`` (N,) int64: the stable id held in each internal row
           (the memory layout; it never changes results);
+        - ``frozen`` (N,) bool; ``removed_step`` (N,) int64 (-1 while present) and
+          ``removed_by`` (N,) int64 (-1 present, -2 an open face, k outlet k);
+        - ``outlet_counts`` (K,) int64 and ``outlet_masses`` (K,) float64 (kg) per
+          outlet; ``insertion_inserted``, ``insertion_missed``, ``insertion_batches``
+          (J,) int64 and ``insertion_masses`` (J,) float64 (kg) per insertion;
         - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
           ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of :data:`PHASES`.
 
@@ -750,6 +767,7 @@ class Simulation:
         self._history_buffers = [pl.history, np.empty((0, 3))]
         self._history_current = 0
         self._ready = True
+        self._state_changed()
         self.time = scalars["time"]
         self.step_count = scalars["step_count"]
         self.rebuilds = scalars["rebuilds"]
@@ -790,22 +808,15 @@ class Simulation:
         for name in ("positions", "radii", "velocities", "angular_velocities", "types", "frozen"):
             if name in options:
                 raise ValueError(f"{name} comes from the state; do not pass it in config")
+        unknown = sorted(set(options) - set(_CONSTRUCTOR_DEFAULTS))
+        if unknown:
+            raise ValueError(f"unknown configuration keys {unknown}")
+        settings = {**_CONSTRUCTOR_DEFAULTS, **options, "types": state["types"],
+                    "frozen": state["frozen"]}
         sim = cls.__new__(cls)
         # Particles may have left the box (inactive): the placement checks of a
         # fresh start do not apply to a state reached by a run.
-        sim._construct(state["positions"], state["radii"], None, None,
-                       options.pop("box", None), options.pop("walls", FACES),
-                       options.pop("material", None), state["types"], state["frozen"],
-                       options.pop("wall_material", None), options.pop("model", "hertz"),
-                       options.pop("grid", "center"), options.pop("cell_size", None),
-                       options.pop("skin"), options.pop("dt"),
-                       options.pop("gravity", (0.0, 0.0, -9.81)),
-                       options.pop("max_overlap", DEFAULT_MAX_OVERLAP),
-                       options.pop("reorder_every", DEFAULT_REORDER_EVERY),
-                       options.pop("threads", None), options.pop("outlets", ()),
-                       options.pop("insertions", ()))
-        if options:
-            raise ValueError(f"unknown configuration keys {sorted(options)}")
+        sim._construct(state["positions"], state["radii"], **settings)
         return sim.load_state_dict(state)
 
     def _validated_state(self, state: Mapping[str, Any]
@@ -995,6 +1006,10 @@ class Simulation:
             Tangential spring of each pair (m).
         """
         self._setup()
+        pairs, history = self._once_per_state("contacts", self._touching_pairs)
+        return pairs.copy(), history.copy()
+
+    def _touching_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         pl = self._pairs
         order = pl.stable_order(self._ids)
         a, b = pl.first[order], pl.second[order]
@@ -1020,13 +1035,7 @@ class Simulation:
         """
         self._setup()
         pl = self._pairs
-        m = len(pl)
-        result = empty_pair_result(m)
-        # Visited and read in stable-id order (any order gives the same rows).
-        order = pl.stable_order(self._ids)
-        pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
-                    self._radii, self._mass, self._types, self._active, self._props, self.dt,
-                    False, pl.history, np.empty((m, 3)), result)
+        order, result = self._once_per_state("pair_forces", self._read_only_pair_forces)
         touch = order[result[order, PAIR_RATIO] >= 0.0]
         first, second = pl.first[touch], pl.second[touch]
         force = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
@@ -1039,9 +1048,24 @@ class Simulation:
         pairs = np.stack([self._ids[first], pl.key_second[touch]], axis=1).astype(np.int64)
         return ContactForces(pairs, normal, force - normal, overlap, point, branch)
 
+    def _read_only_pair_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pair kernel at the current state, springs read only: (stable order, rows)."""
+        pl = self._pairs
+        m = len(pl)
+        result = empty_pair_result(m)
+        # Visited and read in stable-id order (any order gives the same rows).
+        order = pl.stable_order(self._ids)
+        pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
+                    self._radii, self._mass, self._types, self._active, self._props, self.dt,
+                    False, pl.history, np.empty((m, 3)), result)
+        return order, result
+
     def _wall_contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Force of each wall on each particle (W, N, 3), touching flags (W, N); internal order."""
         self._setup()
+        return self._once_per_state("walls", self._wall_contacts_now)
+
+    def _wall_contacts_now(self) -> tuple[np.ndarray, np.ndarray]:
         n, walls = self.n, len(self.box.walls)
         forces = np.zeros((walls, n, 3))
         touch = np.zeros((walls, n), np.bool_)
@@ -1345,13 +1369,12 @@ class Simulation:
             return
         t0 = time.perf_counter()
         act = self._active
-        x, r, v = insertion.batch(self.step_count, self.dt,
-                                  float(self._densities[insertion.type]), self.box.lo,
-                                  self.box.hi, self._wall_axis, self._wall_upper, self._x[act],
-                                  self._radii[act])
+        x, r, v = insertion.batch(self.dt, self.box.lo, self.box.hi, self._wall_axis,
+                                  self._wall_upper, self._x[act], self._radii[act])
+        # The rebuild after a batch is timed by its own phases (grid_build, ...).
+        self.timings["insertion"] += time.perf_counter() - t0
         if len(r):
             self._append_particles(x, r, v, insertion.type)
-        self.timings["insertion"] += time.perf_counter() - t0
 
     def _append_particles(self, x: np.ndarray, r: np.ndarray, v: np.ndarray,
                           type_index: int) -> None:
@@ -1394,6 +1417,17 @@ class Simulation:
             old.start = np.concatenate([old.start, np.full(k, old.start[-1])])
             self._pairs = self._build(self._x, self._active, self._ids, self._radii, old)
             self.rebuilds += 1
+        self._state_changed()
+
+    def _state_changed(self) -> None:
+        """Forget the kernel passes computed for the previous state."""
+        self._observed.clear()
+
+    def _once_per_state(self, name: str, compute: Callable[[], Any]) -> Any:
+        """``compute()`` at most once per state: writers at one step share it."""
+        if name not in self._observed:
+            self._observed[name] = compute()
+        return self._observed[name]
 
     # ---- writers ----------------------------------------------------------------------
     def add_writer(self, writer: Callable[[Simulation], Any],
@@ -1597,6 +1631,7 @@ class Simulation:
         spare.wall_springs, spare.wall_flag = self._wall_buf, self._wall_flag
         self._wall_buf, self._wall_flag = wall_out, flag_out
         self._ready = True
+        self._state_changed()
 
     def _step(self) -> None:
         timings = self.timings
@@ -1674,6 +1709,7 @@ class Simulation:
         self.left += int(left)
         self.step_count += 1
         self.time = self.step_count * self.dt
+        self._state_changed()
         for insertion in self._insertions:
             self._run_insertion(insertion)
 
@@ -1703,3 +1739,11 @@ class Simulation:
         return (f"Simulation(n={self.n}, model={self.model!r}, grid={self.grid!r}, "
                 f"dt={self.dt:g}, skin={self.skin:g}, step_count={self.step_count}, "
                 f"time={self.time:g})")
+
+
+#: The constructor's keyword arguments with their defaults (``material``: None, which
+#: the constructor refuses): what :meth:`Simulation.from_state_dict` fills in.
+_CONSTRUCTOR_DEFAULTS = {
+    name: (None if p.default is inspect.Parameter.empty else p.default)
+    for name, p in inspect.signature(Simulation.__init__).parameters.items()
+    if p.kind is inspect.Parameter.KEYWORD_ONLY}

@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numba
+import numpy as np
 
 __all__ = ["threads", "max_threads", "validate_threads"]
 
@@ -29,8 +30,6 @@ def validate_threads(count, name: str = "threads") -> int | None:
     ValueError
         When ``count`` is not None and not an integer in that range.
     """
-    import numpy as np
-
     if count is None:
         return None
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) \

@@ -291,3 +291,30 @@ def test_the_pour_example_loads_and_pours():
     n0 = sim.n
     sim.run(400)
     assert sim.n > n0
+
+
+def test_particle_arrays_grow_without_copying_while_there_is_room():
+    """The README's amortised growth: a longer view of the same buffer, a copy only when full."""
+    from grainsim.simulation import _grown
+
+    start = np.arange(12.0).reshape(4, 3)
+    first = _grown(start, 6)  # no room yet: one copy into a larger buffer
+    assert not np.shares_memory(first, start) and first.base.shape[0] > 6
+    np.testing.assert_array_equal(first[:4], start)
+    second = _grown(first, 9)
+    assert second.base is first.base  # room left: nothing copied
+    np.testing.assert_array_equal(second[:4], start)
+    full = _grown(second, first.base.shape[0] + 1)
+    assert full.base is not first.base and full.base.shape[0] >= 1.5 * first.base.shape[0]
+
+
+def test_a_backlog_is_retried_at_most_twice_a_batch_at_once():
+    region = ((0.0, 0.0, 0.0), (0.006, 0.006, 0.006))
+    sim, insertion = pour(region=region, rate=1e6, count=None, radius=1.0e-3, every=20,
+                          velocity=(0, 0, 0), velocity_spread=0.0, attempts=20)
+    sim.run(200)
+    per_batch = 1e6 * insertion.every * sim.dt
+    cap = 2 * math.ceil(per_batch) + 1
+    # Each batch tried at most ``cap`` particles: placed plus missed.
+    assert insertion.inserted + insertion.missed <= cap * insertion.batches
+    assert insertion.inserted + insertion.missed > per_batch * insertion.batches  # backlog

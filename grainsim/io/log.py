@@ -53,7 +53,7 @@ def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
     for name in outlets:
         columns += [f"outlet_{name}_{what}" for what in OUTLET_COLUMNS]
     for name in insertions:
-        columns += [f"insertion_{name}_{what}" for what in ("count", "mass", "missed")]
+        columns += [f"insertion_{name}_{what}" for what in INSERTION_COLUMNS]
     if frozen:
         columns += [f"frozen_force_{axis}" for axis in "xyz"]
     columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
@@ -62,6 +62,9 @@ def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
 
 #: Per-outlet log columns, after ``outlet_<name>_``.
 OUTLET_COLUMNS = ("count", "mass", "rate", "mass_rate")
+#: Per-insertion log columns, after ``insertion_<name>_`` (keys of
+#: :meth:`grainsim.Simulation.insertion_totals`).
+INSERTION_COLUMNS = ("count", "mass", "missed")
 
 
 def log_row(sim: Simulation) -> dict[str, Any]:
@@ -81,7 +84,7 @@ def log_row(sim: Simulation) -> dict[str, Any]:
         row[f"outlet_{name}_count"] = totals["count"]
         row[f"outlet_{name}_mass"] = totals["mass"]
     for name, totals in sim.insertion_totals().items():
-        for what in ("count", "mass", "missed"):
+        for what in INSERTION_COLUMNS:
             row[f"insertion_{name}_{what}"] = totals[what]
     for axis, value in zip("xyz", sim.frozen_force()):
         row[f"frozen_force_{axis}"] = float(value)
