@@ -318,3 +318,24 @@ def test_a_backlog_is_retried_at_most_twice_a_batch_at_once():
     # Each batch tried at most ``cap`` particles: placed plus missed.
     assert insertion.inserted + insertion.missed <= cap * insertion.batches
     assert insertion.inserted + insertion.missed > per_batch * insertion.batches  # backlog
+
+
+def test_errors_in_a_later_insertion_table_name_its_line(tmp_path):
+    extra = ("[[insertions]]\nname = \"second\"\n"
+             "region = { lo = [0, 0, 0], hi = [0.02, 0.02, 0.02] }\nradius = 1e-3\n"
+             "rate = 10.0\nbogus = 1\n")
+    path = tmp_path / "two.toml"
+    path.write_text(POUR_SCENE.format(steps=10, extra=extra))
+    with pytest.raises(grainsim.io.SceneError, match="unknown key") as raised:
+        grainsim.io.read_scene(path)
+    line = path.read_text().splitlines().index("bogus = 1") + 1
+    assert raised.value.line == line and raised.value.key == "insertions[1].bogus"
+
+
+def test_an_insertion_of_a_frozen_type_is_refused(tmp_path):
+    text = POUR_SCENE.format(steps=10, extra="").replace(
+        "[grid]", "[physics]\nfrozen_types = [0]\n\n[grid]")
+    path = tmp_path / "frozen.toml"
+    path.write_text(text)
+    with pytest.raises(grainsim.io.SceneError, match="frozen"):
+        grainsim.io.read_scene(path)

@@ -53,7 +53,8 @@ or generated:
     of its own material.
     ``max_overlap`` : fraction of the radius, in (0, 1).  Default 0.25.
     ``frozen_types`` : list of type indices whose particles are frozen (in
-    contacts, never moving; :class:`grainsim.Simulation` ``frozen``).  Default ``[]``.
+    contacts, never moving; :class:`grainsim.Simulation` ``frozen``): the initial
+    particles of those types; an insertion may not insert a frozen type.  Default ``[]``.
 ``[grid]``
     ``kind`` : contact grid, one of :data:`grainsim.contact.GRIDS` that the
     engine accepts (``"center"``, ``"overlap"``, ...).  Default ``"center"``.
@@ -112,7 +113,6 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-from ..outlets import Outlet
 from ..physics import Material
 from ..simulation import Simulation
 from .errors import SceneError
@@ -124,6 +124,7 @@ from .scene_schema import (
     SceneContext,
     insertion_from_spec,
     key_lines,
+    outlet_from_spec,
     validate_config,
 )
 from .toml_writer import dump_toml
@@ -172,19 +173,18 @@ class Scene:
             "reorder_every": grid["reorder_every"],
             "dt": None if c["run"]["dt"] == "auto" else c["run"]["dt"],
         }
+        if types is None:
+            types = np.zeros(len(self.particles), np.int64)
         if physics["frozen_types"]:
-            kinds = np.zeros(len(self.particles), np.int64) if types is None else types
-            options["frozen"] = np.isin(kinds, physics["frozen_types"])
+            options["frozen"] = np.isin(types, physics["frozen_types"])
         if len(physics["types"]) == 1:
             options["material"] = materials[physics["types"][0]]
         else:
             options["material"] = [materials[name] for name in physics["types"]]
-            options["types"] = (np.zeros(len(self.particles), np.int64) if types is None
-                                else types)
+            options["types"] = types
         if "wall_material" in physics:
             options["wall_material"] = materials[physics["wall_material"]]
-        options["outlets"] = [Outlet((o["region"]["lo"], o["region"]["hi"]), name=o.get("name"))
-                              for o in c.get("outlets", [])]
+        options["outlets"] = [outlet_from_spec(o) for o in c.get("outlets", [])]
         options["insertions"] = [insertion_from_spec(i) for i in c.get("insertions", [])]
         return options
 

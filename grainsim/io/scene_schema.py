@@ -19,6 +19,7 @@ import numpy as np
 
 from ..contact import GRIDS
 from ..insertion import Insertion
+from ..observables import validate_region
 from ..outlets import Outlet
 from ..packing import DISTRIBUTIONS
 from ..physics import FACES, MODELS, Material
@@ -26,16 +27,13 @@ from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
 
 __all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "insertion_from_spec",
-           "key_lines", "validate_config"]
+           "key_lines", "outlet_from_spec", "validate_config"]
 
 _TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output", "insertions",
            "outlets")
 _INSERTION_KEYS = ("region", "rate", "mass_rate", "count", "mass", "radius", "velocity",
                    "velocity_spread", "type", "start", "stop", "every", "seed", "attempts",
                    "name")
-#: Defaults written out for an insertion table (keys left out stay out: count, mass, ...).
-_INSERTION_DEFAULTS = {"velocity": [0.0, 0.0, 0.0], "velocity_spread": 0.0, "type": 0,
-                       "start": 0.0, "every": 100, "seed": 0, "attempts": 50}
 _MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
                   "normal_stiffness", "tangential_stiffness")
 _MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
@@ -62,7 +60,8 @@ def key_lines(text: str) -> dict[str, int]:
     """Line (1-based) of each table header and key of a TOML text, by dotted key.
 
     A light scan, enough for error messages: keys of an inline table map to
-    the line of the table's key.
+    the line of the table's key; the k-th ``[[name]]`` table's keys are
+    ``name[k].key`` (and its sub-tables ``name[k].sub``).
 
     Parameters
     ----------
@@ -82,10 +81,18 @@ def key_lines(text: str) -> dict[str, int]:
     """
     lines: dict[str, int] = {}
     prefix = ""
+    tables: dict[str, int] = {}  # arrays of tables: how many of each so far
     for number, line in enumerate(text.splitlines(), start=1):
         header = _HEADER.match(line)
         if header:
             prefix = _clean_key(header.group(1))
+            lines.setdefault(prefix, number)
+            head, _, rest = prefix.partition(".")
+            if line.lstrip().startswith("[["):
+                tables[prefix] = tables.get(prefix, -1) + 1
+                prefix = f"{prefix}[{tables[prefix]}]"
+            elif head in tables:  # a sub-table of the latest [[head]]
+                prefix = f"{head}[{tables[head]}].{rest}"
             lines.setdefault(prefix, number)
             continue
         key = _KEY.match(line)
@@ -119,10 +126,13 @@ class SceneContext:
         """A :class:`SceneError` about ``key`` (dotted, ``[k]`` for list items), at its line."""
         line = None
         if key:
-            parts = re.sub(r"\[\d+\]", "", key).split(".")
-            while parts and line is None:
-                line = self.lines.get(".".join(parts))
-                parts.pop()
+            indexed = key.split(".")
+            plain = re.sub(r"\[\d+\]", "", key).split(".")
+            for depth in range(len(indexed), 0, -1):  # deepest first; [[table]] index first
+                line = self.lines.get(".".join(indexed[:depth]),
+                                      self.lines.get(".".join(plain[:depth])))
+                if line is not None:
+                    break
         return SceneError(message, path=self.path, line=line, key=key)
 
 
@@ -190,15 +200,21 @@ def _auto_or_number(ctx: SceneContext, key: str, value: Any, **checks: bool) -> 
     return _number(ctx, key, value, **checks)
 
 
+def _corners(ctx: SceneContext, key: str, spec: dict, error_key: str) -> tuple[list, list]:
+    """``spec["lo"]``, ``spec["hi"]`` as 3-vectors with ``lo < hi`` (the engine's check)."""
+    lo = _vector(ctx, f"{key}.lo", spec["lo"])
+    hi = _vector(ctx, f"{key}.hi", spec["hi"])
+    try:
+        validate_region((lo, hi), None, None)
+    except ValueError as error:
+        raise ctx.error(error_key, str(error)) from None
+    return lo, hi
+
+
 # ---- sections --------------------------------------------------------------------------
 def _box(ctx: SceneContext, raw: Any) -> dict:
     box = _table(ctx, "box", raw, ("lo", "hi", "walls"), ("lo", "hi"))
-    lo = _vector(ctx, "box.lo", box["lo"])
-    hi = _vector(ctx, "box.hi", box["hi"])
-    for axis in range(3):
-        if not lo[axis] < hi[axis]:
-            raise ctx.error("box.hi", f"box needs lo < hi on every axis; axis {'xyz'[axis]}: "
-                                      f"lo={lo[axis]!r}, hi={hi[axis]!r}")
+    lo, hi = _corners(ctx, "box", box, "box.hi")
     walls = box.get("walls", list(FACES))
     if not isinstance(walls, list):
         raise ctx.error("box.walls", f"expected a list of face names, got {walls!r}")
@@ -249,14 +265,10 @@ def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
     if "radius" not in spec:
         raise ctx.error("particles", "missing required key particles.radius")
     out: dict[str, Any] = {"count": count, "radius": _radius(ctx, spec["radius"])}
-    region = spec.get("region", {"lo": box["lo"], "hi": box["hi"]})
-    region = _table(ctx, "particles.region", region, ("lo", "hi"), ("lo", "hi"))
-    lo = _vector(ctx, "particles.region.lo", region["lo"])
-    hi = _vector(ctx, "particles.region.hi", region["hi"])
+    region = _region(ctx, "particles.region",
+                     spec.get("region", {"lo": box["lo"], "hi": box["hi"]}), "particles.region")
+    lo, hi = region["lo"], region["hi"]
     for axis in range(3):
-        if not lo[axis] < hi[axis]:
-            raise ctx.error("particles.region", f"region needs lo < hi; axis {'xyz'[axis]}: "
-                                                f"lo={lo[axis]!r}, hi={hi[axis]!r}")
         if lo[axis] < box["lo"][axis] or hi[axis] > box["hi"][axis]:
             raise ctx.error("particles.region", f"region lo={lo} hi={hi} is not inside the box "
                                                 f"lo={box['lo']} hi={box['hi']}")
@@ -277,7 +289,7 @@ def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
             raise ctx.error("particles.count",
                             f"{out['count']} particles do not fit the region: a lattice of "
                             f"spacing {spacing:g} m has {sites[0]} x {sites[1]} x {sites[2]} = "
-                            f"{int(np.prod(np.maximum(sites, 0)))} sites; enlarge the region or "
+                            f"{int(np.prod(sites))} sites; enlarge the region or "
                             f"reduce count, radius or gap")
     elif extent.min() <= 2.0 * r_max:
         raise ctx.error("particles.region", f"region extent {extent.tolist()} is not larger "
@@ -404,13 +416,10 @@ def _output(ctx: SceneContext, raw: Any) -> dict:
     return out
 
 
-def _region(ctx: SceneContext, key: str, raw: Any) -> dict:
+def _region(ctx: SceneContext, key: str, raw: Any, error_key: str | None = None) -> dict:
+    """A ``{ lo = [..], hi = [..] }`` table, ``lo < hi``."""
     spec = _table(ctx, key, raw, ("lo", "hi"), ("lo", "hi"))
-    lo, hi = _vector(ctx, f"{key}.lo", spec["lo"]), _vector(ctx, f"{key}.hi", spec["hi"])
-    for axis in range(3):
-        if not lo[axis] < hi[axis]:
-            raise ctx.error(f"{key}.hi", f"needs lo < hi on every axis; axis {'xyz'[axis]}: "
-                                         f"lo={lo[axis]!r}, hi={hi[axis]!r}")
+    lo, hi = _corners(ctx, key, spec, error_key or f"{key}.hi")
     return {"lo": lo, "hi": hi}
 
 
@@ -423,21 +432,23 @@ def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
         key = f"insertions[{k}]"
         spec = dict(_table(ctx, key, item, _INSERTION_KEYS, ("region", "radius")))
         spec["region"] = _region(ctx, f"{key}.region", spec["region"])
-        for name, value in _INSERTION_DEFAULTS.items():
-            spec.setdefault(name, value)
         if isinstance(spec["radius"], dict):
-            spec["radius"] = dict(_table(ctx, f"{key}.radius", spec["radius"],
-                                         ("distribution", "min", "max"), ("min", "max")))
-            spec["radius"].setdefault("distribution", "uniform")
-        if isinstance(spec["type"], int) and not isinstance(spec["type"], bool) and \
-                not 0 <= spec["type"] < len(physics["types"]):
-            raise ctx.error(f"{key}.type", f"type {spec['type']} is not an index into "
-                            f"physics.types {physics['types']}")
+            _table(ctx, f"{key}.radius", spec["radius"], ("distribution", "min", "max"),
+                   ("min", "max"))
         try:
-            insertion_from_spec(spec)
+            insertion = insertion_from_spec(spec)
         except (TypeError, ValueError) as error:
             raise ctx.error(key, str(error)) from None
-        out.append(spec)
+        if insertion.type >= len(physics["types"]):
+            raise ctx.error(f"{key}.type", f"type {insertion.type} is not an index into "
+                            f"physics.types {physics['types']}")
+        if insertion.type in physics["frozen_types"]:
+            raise ctx.error(f"{key}.type", f"type {insertion.type} is frozen "
+                            f"(physics.frozen_types): inserted particles move")
+        # Every default written out, as the Insertion has it (None: the key stays out).
+        filled = {k: v for k, v in insertion.config().items() if v is not None}
+        filled["region"] = spec["region"]
+        out.append(filled)
     return out
 
 
@@ -458,11 +469,16 @@ def _outlets(ctx: SceneContext, raw: Any) -> list[dict]:
         spec = dict(_table(ctx, key, item, ("region", "name"), ("region",)))
         spec["region"] = _region(ctx, f"{key}.region", spec["region"])
         try:
-            Outlet((spec["region"]["lo"], spec["region"]["hi"]), name=spec.get("name"))
+            outlet_from_spec(spec)
         except ValueError as error:
             raise ctx.error(key, str(error)) from None
         out.append(spec)
     return out
+
+
+def outlet_from_spec(spec: dict) -> Outlet:
+    """The :class:`grainsim.Outlet` of a validated ``[[outlets]]`` table."""
+    return Outlet((spec["region"]["lo"], spec["region"]["hi"]), name=spec.get("name"))
 
 
 def validate_config(ctx: SceneContext, raw: dict) -> dict:
@@ -479,7 +495,8 @@ def validate_config(ctx: SceneContext, raw: dict) -> dict:
     -------
     dict
         Tables ``box``, ``particles``, ``materials``, ``physics``, ``grid``,
-        ``run`` and ``output``, every key explicit (schema:
+        ``run`` and ``output``, and the lists ``insertions`` and ``outlets``
+        when the scene has them, every key explicit (schema:
         :mod:`grainsim.io.scene`); a particle file's path is made absolute.
 
     Raises
