@@ -36,7 +36,6 @@ import argparse
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -144,15 +143,12 @@ def run_case(name: str, n: int, fraction: float, seed: int) -> dict:
     radii = random_radii(n, rmin, rmax, distribution, seed=seed)
     side = cube_side(radii, fraction)
     lo, hi = np.zeros(3), np.full(3, side)
-    t0 = time.perf_counter()
-    try:
+    try:  # the packer's own stats["seconds"] time the call
         positions, stats = dense_packing(radii, (lo, hi), seed=seed, return_stats=True)
     except PackingError as error:     # jammed: the row says so
-        return dict(error.stats, seconds=time.perf_counter() - t0, bulk=float("nan"),
-                    region=float("nan"), failed=True)
-    seconds = time.perf_counter() - t0
+        return dict(error.stats, bulk=float("nan"), region=float("nan"), failed=True)
     bulk, region = bulk_fraction(positions, radii, lo, hi)
-    return dict(stats, seconds=seconds, bulk=bulk, region=region, failed=False)
+    return dict(stats, bulk=bulk, region=region, failed=False)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .packing_dense import PackingError, dense_packing
+from .physics.materials import solid_volume
 
 __all__ = ["DISTRIBUTIONS", "PackingError", "cube_side", "dense_packing", "random_packing",
            "random_radii"]
@@ -92,7 +93,7 @@ def cube_side(radii: np.ndarray, solid_fraction: float) -> float:
     """Side of the cube in which ``radii`` fill ``solid_fraction`` of the volume."""
     if not 0 < solid_fraction:
         raise ValueError(f"solid_fraction must be positive, got {solid_fraction!r}")
-    return float(((4.0 / 3.0) * np.pi * np.sum(radii ** 3) / solid_fraction) ** (1.0 / 3.0))
+    return float((solid_volume(radii) / solid_fraction) ** (1.0 / 3.0))
 
 
 def random_packing(n: int, rmin: float, rmax: float, solid_fraction: float = 0.5,

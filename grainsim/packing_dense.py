@@ -76,7 +76,10 @@ import numpy as np
 from numba import njit, prange
 
 from .contact import find_contacts
+from .contact.find import validate_grid
+from .contact.layout import cell_keys
 from .contact.validation import MAX_MAGNITUDE, validate_particles
+from .physics.materials import solid_volume
 from .physics.walls import FACES, Box
 from .threads import threads
 
@@ -255,15 +258,6 @@ def _relax(x, prev, r, s, start, partner, lo, hi, wall_lo, wall_hi, momentum, ma
                       max_step, ref, inv_skin2, skin, x_new, worst, moved)
 
 
-@njit(cache=True)
-def _relax_serial(x, prev, r, s, start, partner, lo, hi, wall_lo, wall_hi, momentum, max_step,
-                  ref, inv_skin2, skin, x_new, worst, moved):
-    """:func:`_relax` on one thread (the same bits): small packings skip thread start-up."""
-    for i in range(x.shape[0]):
-        _relax_sphere(i, x, prev, r, s, start, partner, lo, hi, wall_lo, wall_hi, momentum,
-                      max_step, ref, inv_skin2, skin, x_new, worst, moved)
-
-
 # ---- validation ------------------------------------------------------------------------
 def _validate(radii: Any, box: Any, walls: Iterable[str], seed: Any, max_overlap: Any,
               max_iterations: Any, grid: Any) -> tuple[np.ndarray, Box]:
@@ -283,9 +277,7 @@ def _validate(radii: Any, box: Any, walls: Iterable[str], seed: Any, max_overlap
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) \
             or max_iterations < 1:
         raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
-    from .contact import GRIDS
-    if not isinstance(grid, str) or grid not in GRIDS:
-        raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
+    validate_grid(grid)
     return r, b
 
 
@@ -306,7 +298,7 @@ def _check_fits(r: np.ndarray, b: Box) -> float:
                 f"{need:g} along {name}, the box is {extent[axis]:g} wide")
         # Spheres may stick out of an open face by up to their radius.
         room.append(extent[axis] + r_max * (2 - lower - upper))
-    solid = float(4.0 / 3.0 * np.pi * np.sum(r ** 3))
+    solid = solid_volume(r)
     fraction = solid / float(np.prod(extent))
     if solid > float(np.prod(room)):
         raise ValueError(
@@ -322,8 +314,8 @@ def _cell_order(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, cell: float) -> n
     ``cell`` is about the spacing of the centres, so the cells number about N.
     """
     dims = np.maximum(np.ceil((hi - lo) / cell), 1).astype(np.int64)
-    ijk = np.clip(np.floor((x - lo) / cell).astype(np.int64), 0, dims - 1)
-    key = (ijk[:, 2] * dims[1] + ijk[:, 1]) * dims[0] + ijk[:, 0]
+    key = np.empty(x.shape[0], np.int64)
+    cell_keys(x, lo, cell, dims[0], dims[1], dims[2], key)
     return np.argsort(key, kind="stable")
 
 
@@ -355,8 +347,7 @@ def _pack(r_input: np.ndarray, b: Box, fraction: float, seed: int, max_overlap: 
     """
     n = r_input.shape[0]
     lo, hi = b.lo.copy(), b.hi.copy()
-    wall_lo = np.array([f"{a}-" in b.walls for a in "xyz"])
-    wall_hi = np.array([f"{a}+" in b.walls for a in "xyz"])
+    wall_lo, wall_hi = ~b.open_faces[:, 0], ~b.open_faces[:, 1]
 
     rng = np.random.default_rng(seed)
     x = lo + rng.random((n, 3)) * (hi - lo)
@@ -373,7 +364,7 @@ def _pack(r_input: np.ndarray, b: Box, fraction: float, seed: int, max_overlap: 
     start = np.empty(n + 1, np.int64)
     partner = np.empty(0, np.int64)
 
-    relax = _relax_serial if n < PARALLEL_FROM else _relax
+    relax = _relax  # on one thread below PARALLEL_FROM (dense_packing): the same bits
     s = min(1.0, (START_FRACTION / fraction) ** (1.0 / 3.0))
     growth = growth_max = GROWTH_MAX
     retreats = 0

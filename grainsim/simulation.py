@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from .contact import GRIDS, find_contacts
+from .contact import find_contacts
+from .contact.find import validate_grid
 from .contact.layout import cell_keys_active
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
@@ -366,8 +367,7 @@ class Simulation:
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
             raise ValueError(f"unknown model {model!r}; choose one of {sorted(MODELS)}")
-        if not isinstance(grid, str) or grid not in GRIDS:
-            raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
+        validate_grid(grid)
         # The contact finders' own checks: shapes, finiteness, supported magnitudes.
         x, r = validate_particles(positions, radii)
         n = x.shape[0]

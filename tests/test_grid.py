@@ -49,7 +49,9 @@ def test_build_grid_and_find_contacts_work_alike_for_every_grid(spheres, referen
     built = build_grid(positions, radii, grid=name, margin=margin)
     assert type(built) is GRIDS[name] and isinstance(built, Grid)
     assert built.n == len(radii) and built.margin == margin and built.build_seconds >= 0.0
-    assert built.entries >= len(radii) and built.memory_bytes >= 0
+    assert built.entries >= len(radii)
+    # Brute force stores nothing; every grid holds at least its sorted entries.
+    assert (built.memory_bytes == 0) if name == "brute" else (built.memory_bytes > 0)
     found = built.contacts()
     assert found.stats["grid"] == name
     assert_same_contacts(found, expected, name)

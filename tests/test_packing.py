@@ -13,9 +13,8 @@ import grainsim.packing_dense
 from grainsim.io import SceneError, parse_scene
 from grainsim.packing import PackingError, cube_side, dense_packing, random_radii
 from grainsim.physics import FACES
+from grainsim.scenes import SETTLE_WALLS  # noqa: E402  (open top, as the settle box)
 from grainsim.threads import threads
-
-SETTLE_WALLS = ("x-", "x+", "y-", "y+", "z-")          # open top, as the settle box
 
 
 def cube(radii: np.ndarray, fraction: float, height: float = 1.0):
@@ -188,7 +187,7 @@ def test_an_impossible_target_stops_and_says_what_it_reached():
     message = str(error.value)
     assert "no packing within max_overlap=0.005 for solid fraction 0.7000" in message
     assert "stopped after" in message and "no progress" in message
-    assert "reached solid fraction" in message or "at solid fraction" in message
+    assert "at solid fraction" in message
     assert "worst overlap" in message
     # The iteration limit is the backstop, and its message names it.
     with pytest.raises(ValueError, match=r"max_iterations=50\)"):

@@ -258,7 +258,7 @@ def test_placement_is_one_swappable_function_and_the_report_says_so(tmp_path, mo
     assert "settle_packing" in placement.placement("settle").note
 
 
-def test_other_load_is_measured_over_long_enough_intervals(tmp_path):
+def test_other_load_is_measured_over_long_enough_intervals(tmp_path, monkeypatch):
     import time
 
     with measure._OtherLoad() as short:
@@ -269,6 +269,12 @@ def test_other_load_is_measured_over_long_enough_intervals(tmp_path):
         while time.perf_counter() < end:  # our own CPU use is not counted as others'
             pass
     assert load.value is None or load.value >= 0.0
+    # The arithmetic on fixed samples: 2 s of wall time, 3 s of busy CPU of which 1 s ours.
+    samples = iter([(10.0, 100.0, 5.0), (12.0, 103.0, 6.0)])
+    monkeypatch.setattr(measure._OtherLoad, "_sample", staticmethod(lambda: next(samples)))
+    with measure._OtherLoad() as fixed:
+        pass
+    assert fixed.value == pytest.approx(1.0)
     from grainsim.study.report import contention
 
     rows = [{"other_load_cores": "", "case_index": 0, "grid_label": "center"}]
@@ -337,7 +343,7 @@ def test_bad_options_fail_before_any_case(tmp_path, change, message):
     assert calls == [] and not (tmp_path / "out").exists()
 
 
-def test_settle_scene_rejects_grids_the_engine_lacks(tmp_path, monkeypatch):
+def test_settle_scene_rejects_a_grid_not_in_GRIDS(tmp_path, monkeypatch):
     # The engine takes exactly the grids of grainsim.contact.GRIDS: remove one from it.
     monkeypatch.delitem(contact_find.GRIDS, "hierarchical")
     with pytest.raises(ValueError, match="unknown grid 'hierarchical' for the settle scene"):

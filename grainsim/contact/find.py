@@ -11,13 +11,19 @@ from .grid import Grid
 from .hierarchical import HierarchicalGrid
 from .overlap import OverlapGrid
 from .pairs import Contacts
-from .validation import validate_cell_size, validate_margin, validate_particles
 
 #: Grid names accepted by :func:`find_contacts`, with the class that implements each.
 #: All are :class:`~grainsim.contact.grid.Grid` subclasses, built the same way.
 GRIDS: dict[str, type[Grid]] = {"center": CenterGrid, "overlap": OverlapGrid,
                                 "hierarchical": HierarchicalGrid, "auto": AutoGrid,
                                 "brute": BruteForce}
+
+
+def validate_grid(grid: Any) -> str:
+    """``grid`` if it names a finder of :data:`GRIDS`; else a ``ValueError`` listing them."""
+    if not isinstance(grid, str) or grid not in GRIDS:
+        raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
+    return grid
 
 
 def build_grid(positions: Any, radii: Any, *, grid: str = "center",
@@ -27,12 +33,8 @@ def build_grid(positions: Any, radii: Any, *, grid: str = "center",
     Every grid is built the same way, ``GRIDS[grid](positions, radii,
     cell_size=cell_size, margin=margin)`` (see :class:`~grainsim.contact.grid.Grid`).
     """
-    if not isinstance(grid, str) or grid not in GRIDS:
-        raise ValueError(f"unknown grid {grid!r}; choose one of {sorted(GRIDS)}")
-    positions, radii = validate_particles(positions, radii)
-    margin = validate_margin(margin)
-    cell_size = validate_cell_size(cell_size)
-    return GRIDS[grid](positions, radii, cell_size=cell_size, margin=margin)
+    # Every grid checks its own input (positions, radii, cell size, margin) first.
+    return GRIDS[validate_grid(grid)](positions, radii, cell_size=cell_size, margin=margin)
 
 
 def find_contacts(positions: Any, radii: Any, *, grid: str = "center",

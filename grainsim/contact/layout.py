@@ -7,7 +7,10 @@ is ``floor((x - origin) / cell_size)`` clamped to the grid
 every grid, and the simulation's particle reordering, computes keys with
 :func:`cell_key`, :func:`cell_keys` or :func:`cell_keys_active`, so a particle is
 always found again in the cell it was sorted into.  The search kernels walk
-x-rows of cells as contiguous key ranges, which relies on this ordering.  Keys
+x-rows of cells as contiguous key ranges, which relies on this ordering; they
+write a row's first key inline (``jz * nx * ny + jy * nx``, the same formula with
+``ix = 0``) and the 1-Particle:N-Cells search decodes keys inline, in their
+innermost loops.  Keys
 are int64 and must never overflow, so the number of cells a grid spans is capped
 at :data:`MAX_CELLS` (2**62): a cell size so small that the grid would exceed it
 is a ``ValueError``.  Only the cells that hold particles are ever stored (see

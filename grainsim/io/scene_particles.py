@@ -21,7 +21,7 @@ from .scene_schema import SceneContext
 __all__ = ["check_particles", "generate_particles", "initial_particles"]
 
 
-def generate_particles(spec: dict) -> ParticleData:
+def generate_particles(spec: dict, ctx: SceneContext | None = None) -> ParticleData:
     """Particles of a validated ``[particles]`` generation table.
 
     Radii come from :func:`grainsim.packing.random_radii` with ``seed``; lattice
@@ -34,6 +34,9 @@ def generate_particles(spec: dict) -> ParticleData:
     ----------
     spec : dict
         The ``particles`` table of a validated config (no ``file`` key).
+    ctx : SceneContext, optional
+        Where the scene came from: a failed dense packing then names its file,
+        line and key.
 
     Returns
     -------
@@ -44,7 +47,8 @@ def generate_particles(spec: dict) -> ParticleData:
     ------
     ValueError
         From :func:`~grainsim.packing.dense_packing` when the region is too
-        small for a dense packing of the spheres.
+        small for a dense packing of the spheres (a ``SceneError`` on
+        ``particles.arrangement`` with ``ctx``).
     """
     if spec["count"] == 0 and "radius" not in spec:
         return ParticleData(positions=np.empty((0, 3)), radii=np.empty(0),
@@ -60,7 +64,15 @@ def generate_particles(spec: dict) -> ParticleData:
         shape = lattice_shape(hi - lo, r_max, spec["gap"])
         positions = separated_lattice(lo, shape, r_max, spec["gap"], rng, count)
     elif spec["arrangement"] == "dense":
-        positions = dense_packing(radii, (lo, hi), seed=seed + 1)
+        try:
+            positions = dense_packing(radii, (lo, hi), seed=seed + 1)
+        except ValueError as error:
+            if ctx is None:
+                raise
+            raise ctx.error("particles.arrangement",
+                            f"no dense packing of {count} particles in the region "
+                            f"lo={spec['region']['lo']} hi={spec['region']['hi']}: "
+                            f"{error}") from None
     else:
         positions = rng.uniform(lo + r_max, hi - r_max, size=(count, 3))
     velocities = np.tile(np.asarray(spec["velocity"], dtype=np.float64), (count, 1))
@@ -134,14 +146,6 @@ def initial_particles(ctx: SceneContext, config: dict) -> ParticleData:
         particles = load_particles(source)
     else:
         source = None
-        try:
-            particles = generate_particles(spec)
-        except ValueError as error:
-            if spec["arrangement"] != "dense":
-                raise
-            raise ctx.error("particles.arrangement",
-                            f"no dense packing of {spec['count']} particles in the region "
-                            f"lo={spec['region']['lo']} hi={spec['region']['hi']}: "
-                            f"{error}") from None
+        particles = generate_particles(spec, ctx)
     check_particles(ctx, particles, config, source)
     return particles

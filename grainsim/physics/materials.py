@@ -46,7 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution", "sphere_mass"]
+__all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution", "solid_volume",
+           "sphere_mass"]
 
 
 def _positive_finite(name: str, value: float) -> float:
@@ -191,6 +192,17 @@ def pair_tables(materials: Sequence[Material], wall_material: Material | None) -
             out[:, i, j] = _mix(a, b)
         out[:, t, i] = _mix(a, a if wall_material is None else wall_material)
     return PairTables(*(out[k].copy() for k in range(6)))
+
+
+def solid_volume(radii) -> float:
+    """Total volume of spheres (m^3): ``(4/3) pi sum r^3``, the one formula for it.
+
+    Parameters
+    ----------
+    radii : ndarray
+        Radii (m).
+    """
+    return float((4.0 / 3.0) * np.pi * np.sum(radii ** 3))
 
 
 def sphere_mass(radii, density):

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..contact import GRIDS
 from ..packing import DISTRIBUTIONS, cube_side, random_radii
+from ..physics.materials import solid_volume
 
 #: Scenes: the DEM settle scene and contact detection alone on random packings.
 SCENES = ("settle", "detect")
@@ -287,7 +288,7 @@ def expand_cases(options: SweepOptions) -> list[Case]:
     for reading, distribution, a, b in specs:
         radii = random_radii(options.n, a, b, distribution, options.large_fraction,
                              options.seed)
-        volumes[(reading, distribution, a, b)] = float(4.0 / 3.0 * np.pi * np.sum(radii ** 3))
+        volumes[(reading, distribution, a, b)] = solid_volume(radii)
         sides[(reading, distribution, a, b)] = cube_side(radii, phi)
     box_side = {}
     for distribution in options.distributions:

@@ -17,7 +17,7 @@ from .results import COLUMNS
 
 #: The engine's timers (:data:`grainsim.simulation.PHASES`) that the study reports, in
 #: the order of their ``<phase>_s`` columns of ``results.csv``: every timer with a
-#: column.  The study registers no per-step callbacks, so that timer has none.
+#: column.  The settle scene has no writers and no insertion, so those timers have none.
 ENGINE_PHASES: tuple[str, ...] = tuple(column[:-2] for column in COLUMNS
                                        if column.endswith("_s") and column[:-2] in PHASES)
 
