@@ -29,15 +29,24 @@ def bed_at_rest():
     sim = grainsim.Simulation.from_arrays(x, radii, box=((0, 0, 0), hi),
                                           walls=("x-", "x+", "y-", "y+", "z-"),
                                           material=material())
-    sim.run(20_000)
+    # Run until at rest (test_the_bed_is_at_rest), at most 60,000 steps: the last
+    # spheres to stop roll along the floor, and when they stop depends on rounding.
+    for _ in range(12):
+        sim.run(5_000)
+        if _at_rest(sim.energy()):
+            break
     return sim, np.array(hi)
+
+
+def _at_rest(energy):
+    # Speeds of ~0.1 % of those a fall through the bed's height would give.
+    return energy["kinetic"] + energy["rotational"] < 1e-5 * energy["potential"]
 
 
 def test_the_bed_is_at_rest(bed_at_rest):
     sim, hi = bed_at_rest
     energy = sim.energy()
-    # Speeds of ~0.1 % of those a fall through the bed's height would give.
-    assert energy["kinetic"] + energy["rotational"] < 1e-5 * energy["potential"], energy
+    assert _at_rest(energy), energy
 
 
 def test_vertical_stress_at_the_base_is_the_weight_per_area(bed_at_rest):
