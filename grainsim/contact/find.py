@@ -11,6 +11,7 @@ from .grid import Grid
 from .hierarchical import HierarchicalGrid
 from .overlap import OverlapGrid
 from .pairs import Contacts
+from .periodic import PeriodicGrid, validate_periodic
 
 #: Grid names accepted by :func:`find_contacts`, with the class that implements each.
 #: All are :class:`~grainsim.contact.grid.Grid` subclasses, built the same way.
@@ -27,18 +28,31 @@ def validate_grid(grid: Any) -> str:
 
 
 def build_grid(positions: Any, radii: Any, *, grid: str = "center",
-               cell_size: float | None = None, margin: float = 0.0) -> Grid:
+               cell_size: float | None = None, margin: float = 0.0, box: Any = None,
+               periodic: Any = None) -> Grid:
     """Build the named grid over the particles (see :func:`find_contacts`).
 
     Every grid is built the same way, ``GRIDS[grid](positions, radii,
     cell_size=cell_size, margin=margin)`` (see :class:`~grainsim.contact.grid.Grid`).
+    With a periodic axis the grid is built over the spheres and their ghost
+    images (:class:`~grainsim.contact.periodic.PeriodicGrid`), except ``brute``,
+    which tests every image itself.
     """
+    cls = GRIDS[validate_grid(grid)]
+    flags = validate_periodic(periodic)
+    if flags.any():
+        if cls is BruteForce:
+            return BruteForce(positions, radii, cell_size=cell_size, margin=margin, box=box,
+                              periodic=flags)
+        return PeriodicGrid(positions, radii, cell_size=cell_size, margin=margin, inner=cls,
+                            box=box, periodic=flags)
     # Every grid checks its own input (positions, radii, cell size, margin) first.
-    return GRIDS[validate_grid(grid)](positions, radii, cell_size=cell_size, margin=margin)
+    return cls(positions, radii, cell_size=cell_size, margin=margin)
 
 
 def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
-                  cell_size: float | None = None, margin: float = 0.0) -> Contacts:
+                  cell_size: float | None = None, margin: float = 0.0, box: Any = None,
+                  periodic: Any = None) -> Contacts:
     """Find every pair of spheres closer than the sum of their radii plus a margin.
 
     A pair ``(i, j)`` is in contact when ``|x_i - x_j| < r_i + r_j + margin``
@@ -66,18 +80,29 @@ def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
         (for ``"hierarchical"`` the smallest cell of any level).
     margin : float, optional
         Extra distance added to every contact distance, e.g. a Verlet skin.
+    box : (lo, hi), optional
+        Box corners (length units); needed with periodic axes, unused otherwise.
+    periodic : (px, py, pz) booleans or axis names, optional
+        Periodic axes (``(True, True, False)`` or ``("x", "y")``).  Pairs then
+        follow the minimum-image convention: see :mod:`grainsim.contact.periodic`.
+        Positions must lie in ``[lo, hi]`` along periodic axes (use
+        :func:`~grainsim.contact.periodic.wrap_positions`), and each periodic
+        axis must be at least ``2 * (2 * max(radii) + margin)`` long.
 
     Returns
     -------
     Contacts
         ``pairs`` (M, 2) int64 with ``i < j`` sorted by ``(i, j)``, ``distances``
-        (M,), CSR ``offsets`` (N + 1,) by first index, and ``stats``.
+        (M,), CSR ``offsets`` (N + 1,) by first index, ``shifts`` (M, 3) int64
+        (the separation of pair ``(i, j)`` is ``(x_j + shifts * L) - x_i``; all
+        zero without periodic axes) and ``stats``.
 
     Raises
     ------
     ValueError
         On bad input (shapes, NaN or infinite values, non-positive radii, bad
-        cell size or margin, unknown grid), naming the problem and the first
+        cell size or margin, unknown grid, a periodic axis too short, a
+        position outside the periodic box), naming the problem and the first
         offending index, before any work is done.
 
     Examples
@@ -86,5 +111,14 @@ def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
     >>> c = grainsim.find_contacts([[0, 0, 0], [1.5, 0, 0], [5, 0, 0]], [1.0, 1.0, 1.0])
     >>> c.pairs.tolist(), c.distances.tolist()
     ([[0, 1]], [1.5])
+
+    Through a periodic face (box length 10 along x): the image of sphere 1 at
+    ``9.5 - 10 = -0.5`` is 1 away from sphere 0.
+
+    >>> c = grainsim.find_contacts([[0.5, 0, 0], [9.5, 0, 0]], [1.0, 1.0],
+    ...                            box=([0, -5, -5], [10, 5, 5]), periodic=("x",))
+    >>> c.pairs.tolist(), c.shifts.tolist(), c.distances.tolist()
+    ([[0, 1]], [[-1, 0, 0]], [1.0])
     """
-    return build_grid(positions, radii, grid=grid, cell_size=cell_size, margin=margin).contacts()
+    return build_grid(positions, radii, grid=grid, cell_size=cell_size, margin=margin,
+                      box=box, periodic=periodic).contacts()

@@ -38,13 +38,24 @@ class Contacts:
         What the search did: ``grid``, ``cell_size``, ``cells``,
         ``occupied_cells``, ``entries``, ``candidates``, ``memory_bytes``,
         ``build_seconds``, ``query_seconds`` and grid-specific counters such as
-        ``encounters`` for the 1-Particle:N-Cells grid.
+        ``encounters`` for the 1-Particle:N-Cells grid (``ghosts`` with
+        periodic axes).
+    shifts : ndarray of int64, shape (M, 3)
+        Image shift of each pair under periodic boundaries: the separation of
+        pair ``(i, j)`` is ``(x_j + shifts * L) - x_i`` per axis (the addition
+        skipped where the shift is 0), ``L = hi - lo``; entries are -1, 0 or
+        +1, all 0 without periodic axes (see :mod:`grainsim.contact.periodic`).
     """
 
     pairs: np.ndarray
     distances: np.ndarray
     offsets: np.ndarray
     stats: dict[str, Any] = field(default_factory=dict)
+    shifts: np.ndarray = None  # type: ignore[assignment]  # zeros (M, 3) when not given
+
+    def __post_init__(self) -> None:
+        if self.shifts is None:
+            object.__setattr__(self, "shifts", np.zeros((self.pairs.shape[0], 3), np.int64))
 
     def __len__(self) -> int:
         return int(self.pairs.shape[0])

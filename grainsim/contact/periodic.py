@@ -1,0 +1,372 @@
+"""Periodic boundaries for the contact finders: the minimum-image convention.
+
+Along a periodic axis ``a`` of a box ``[lo, hi]`` of length ``L = hi - lo``
+(evaluated once in float64), a pair ``(i, j)`` may touch through the face: its
+separation is that of the nearest image of ``j``,
+
+    d = (x_j + s * L) - x_i,        s in {-1, 0, +1} per axis,
+
+evaluated per axis in exactly this order, with the addition skipped where
+``s_a == 0`` (so a pair that does not cross a face has the plain ``x_j - x_i``,
+bit for bit, and non-periodic results are unchanged).  ``s`` is the pair's
+image **shift** (:attr:`Contacts.shifts <grainsim.contact.pairs.Contacts.shifts>`),
+oriented from ``i`` to ``j`` for the pair as listed (``i < j``).  The pair
+touches when ``|d|^2 < (r_i + r_j + margin)^2``, the one test of
+:mod:`~grainsim.contact.touch`.
+
+Rules
+-----
+- Positions must lie in the closed box ``lo <= x <= hi`` along every periodic
+  axis (a ``ValueError`` names the first one outside); :func:`wrap_positions`
+  brings any positions there and returns the image counts it took off.  The
+  :class:`~grainsim.Simulation` wraps every step.  Along non-periodic axes the
+  box is not used.
+- A periodic axis must be at least ``2 * reach`` long, where ``reach =
+  2 * max(r) + margin`` is the largest contact distance; then at most one image
+  of ``j`` lies within reach of ``i`` (two images are ``L >= 2 * reach`` apart)
+  and a sphere never touches its own image.  A shorter axis is a ``ValueError``
+  stating the minimum length.
+
+How every grid gets it (ghost images, as LAMMPS does)
+-----------------------------------------------------
+:class:`PeriodicGrid` adds, for every periodic axis, an image (a *ghost*) of each
+sphere within ``reach`` of a face, shifted by ``+L`` (near ``lo``) or ``-L``
+(near ``hi``), edges and corners included, and builds the named grid over the
+spheres and their ghosts.  A ghost's coordinate is ``x + s * L``, the very
+value of the formula above, so the grid's squared distance between sphere
+``i`` and the ghost ``(j, s)`` is the minimum-image one to the bit.  Of the
+pairs the grid finds, one is kept per minimum-image pair: the one whose
+lower-index end is an original sphere (every pair within reach has one, since
+the original ``i`` is in the box and ``j``'s image is then within reach of a
+face).  Pairs of two ghosts, or whose lower-index end is a ghost, are dropped.
+Should rounding put two images of ``j`` within reach of ``i`` (possible only
+when ``L`` is within rounding of ``2 * reach``), the nearer one is kept (ties:
+the smaller shift, lexicographically), the same rule as the brute-force
+reference, which tests every image itself.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from typing import Any
+
+import numpy as np
+
+from .grid import Grid
+from .pairs import Contacts, empty_contacts
+
+__all__ = ["AXES", "validate_periodic", "validate_periodic_box", "check_inside",
+           "periodic_reach_check", "wrap_positions", "ghost_images", "PeriodicGrid"]
+
+#: Axis names, in order.
+AXES = ("x", "y", "z")
+
+#: Ghost bands are widened by this relative amount (and a few ulps): an extra
+#: ghost costs a little work and changes no result, a missing one loses a pair.
+_BAND_SLACK = 1e-9
+
+
+def validate_periodic(periodic: Any) -> np.ndarray:
+    """Periodic flags as a (3,) bool array.
+
+    Accepts three booleans ``(px, py, pz)`` or a sequence of axis names from
+    :data:`AXES` (``("x", "y")``; ``()`` for none; one name as a string).
+
+    Raises
+    ------
+    ValueError
+        On anything else (an unknown or repeated name, a wrong length).
+    """
+    if periodic is None:
+        return np.zeros(3, np.bool_)
+    if isinstance(periodic, str):
+        periodic = (periodic,)
+    try:
+        items = list(periodic)
+    except TypeError:
+        raise ValueError(f"periodic must be three booleans or axis names from {list(AXES)}, "
+                         f"got {periodic!r}") from None
+    if len(items) == 3 and all(isinstance(p, (bool, np.bool_)) for p in items):
+        return np.array(items, np.bool_)
+    flags = np.zeros(3, np.bool_)
+    for name in items:
+        if not isinstance(name, str) or name not in AXES:
+            raise ValueError(f"periodic must be three booleans or axis names from {list(AXES)}, "
+                             f"got {periodic!r}")
+        if flags[AXES.index(name)]:
+            raise ValueError(f"periodic names the axis {name!r} twice")
+        flags[AXES.index(name)] = True
+    return flags
+
+
+def validate_periodic_box(box: Any, periodic: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``box = (lo, hi)`` as two (3,) float64 arrays, finite, ``lo < hi`` on periodic axes."""
+    if box is None:
+        raise ValueError("periodic axes need box=(lo, hi): the box the positions repeat in")
+    try:
+        lo, hi = box
+    except (TypeError, ValueError):
+        raise ValueError(f"box must be a pair (lo, hi) of 3-vectors, got {box!r}") from None
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    if lo.shape != (3,) or hi.shape != (3,):
+        raise ValueError(f"box corners must have shape (3,), got {lo.shape} and {hi.shape}")
+    if not (np.all(np.isfinite(lo[periodic])) and np.all(np.isfinite(hi[periodic]))):
+        raise ValueError(f"box corners must be finite, got lo={lo.tolist()} hi={hi.tolist()}")
+    if not np.all(lo[periodic] < hi[periodic]):
+        raise ValueError(f"box needs lo < hi on every periodic axis, got lo={lo.tolist()} "
+                         f"hi={hi.tolist()}")
+    return lo, hi
+
+
+def box_lengths(lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """``L = hi - lo`` on periodic axes, 0 elsewhere, shape (3,) float64."""
+    return np.where(periodic, hi - lo, 0.0)
+
+
+def periodic_reach_check(lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray,
+                         reach: float, what: str = "2 * max(radii) + margin") -> None:
+    """``ValueError`` unless every periodic axis is at least ``2 * reach`` long."""
+    length = box_lengths(lo, hi, periodic)
+    for a in np.flatnonzero(periodic):
+        if length[a] < 2.0 * reach:
+            raise ValueError(
+                f"the periodic box is {length[a]!r} long along {AXES[a]}, shorter than twice "
+                f"the largest contact distance ({what} = {reach!r}): a periodic axis must be "
+                f"at least {2.0 * reach!r} long, so that a sphere meets at most one image of "
+                f"another")
+
+
+def check_inside(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 periodic: np.ndarray) -> None:
+    """``ValueError`` naming the first centre outside ``[lo, hi]`` along a periodic axis."""
+    for a in np.flatnonzero(periodic):
+        bad = np.flatnonzero((positions[:, a] < lo[a]) | (positions[:, a] > hi[a]))
+        if bad.size:
+            k = int(bad[0])
+            raise ValueError(
+                f"positions[{k}] = {positions[k].tolist()} is outside the periodic box along "
+                f"{AXES[a]} ([{lo[a]!r}, {hi[a]!r}]); wrap positions first "
+                f"(grainsim.contact.periodic.wrap_positions)")
+
+
+def wrap_positions(positions: Any, box: Any, periodic: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Positions wrapped into ``[lo, hi)`` along the periodic axes, and the images taken off.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Centres (length units), anywhere.
+    box : (lo, hi)
+        Box corners; only the periodic axes are used.
+    periodic : three booleans or axis names
+        See :func:`validate_periodic`.
+
+    Returns
+    -------
+    wrapped : float64 array, shape (N, 3)
+        ``lo <= wrapped < hi`` on periodic axes; other axes unchanged.
+        Coordinates already in ``[lo, hi)`` are returned bit for bit.
+    images : int64 array, shape (N, 3)
+        ``positions ~= wrapped + images * L`` (0 on non-periodic axes), the
+        image flags of LAMMPS.
+    """
+    flags = validate_periodic(periodic)
+    x = np.array(positions, dtype=np.float64, copy=True)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got shape {x.shape}")
+    images = np.zeros(x.shape, np.int64)
+    if not flags.any():
+        return x, images
+    lo, hi = validate_periodic_box(box, flags)
+    length = box_lengths(lo, hi, flags)
+    for a in np.flatnonzero(flags):
+        col = x[:, a]
+        out = (col < lo[a]) | (col >= hi[a])
+        if not out.any():
+            continue
+        k = np.floor((col[out] - lo[a]) / length[a])
+        moved = col[out] - k * length[a]
+        # Rounding can land exactly on hi (or just below lo): one more image then.
+        up = moved >= hi[a]
+        k[up] += 1
+        moved[up] -= length[a]
+        down = moved < lo[a]
+        k[down] -= 1
+        moved[down] += length[a]
+        moved = np.minimum(np.maximum(moved, lo[a]), np.nextafter(hi[a], lo[a]))
+        col[out] = moved
+        images[out, a] = k.astype(np.int64)
+    return x, images
+
+
+def ghost_images(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray,
+                 reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Images of the spheres within ``reach`` of a periodic face (edges, corners too).
+
+    Returns
+    -------
+    ghost_positions : float64 (G, 3)
+        ``x + s * L`` on the shifted axes, ``x`` elsewhere (bit for bit).
+    ghost_of : int64 (G,)
+        The sphere each ghost is an image of.
+    ghost_shift : int64 (G, 3)
+        Its shift ``s``.
+
+    Ghosts come grouped by shift (in a fixed order), each group in sphere order.
+    """
+    length = box_lengths(lo, hi, periodic)
+    band = reach * (1.0 + _BAND_SLACK)
+    near_lo = np.zeros(positions.shape, np.bool_)
+    near_hi = np.zeros(positions.shape, np.bool_)
+    for a in np.flatnonzero(periodic):
+        slack = band + 4.0 * np.spacing(max(abs(lo[a]), abs(hi[a])))
+        near_lo[:, a] = positions[:, a] - lo[a] <= slack
+        near_hi[:, a] = hi[a] - positions[:, a] <= slack
+    choices = [(-1, 0, 1) if periodic[a] else (0,) for a in range(3)]
+    xs, of, shifts = [], [], []
+    for s in itertools.product(*choices):
+        if s == (0, 0, 0):
+            continue
+        keep = np.ones(positions.shape[0], np.bool_)
+        for a in range(3):
+            if s[a] == 1:
+                keep &= near_lo[:, a]
+            elif s[a] == -1:
+                keep &= near_hi[:, a]
+        rows = np.flatnonzero(keep)
+        if not rows.size:
+            continue
+        g = positions[rows].copy()
+        for a in range(3):
+            if s[a]:
+                g[:, a] = g[:, a] + s[a] * length[a]
+        xs.append(g)
+        of.append(rows.astype(np.int64))
+        shifts.append(np.tile(np.array(s, np.int64), (rows.size, 1)))
+    if not xs:
+        return np.empty((0, 3)), np.empty(0, np.int64), np.empty((0, 3), np.int64)
+    return np.concatenate(xs), np.concatenate(of), np.concatenate(shifts)
+
+
+def canonical_pairs(first: np.ndarray, second: np.ndarray, shift: np.ndarray,
+                    distance: np.ndarray, n: int, stats: dict[str, Any]) -> Contacts:
+    """Sorted :class:`Contacts` from minimum-image candidates, one row per pair.
+
+    ``first < second``, ``shift`` oriented from ``first`` to ``second``.
+    Where a pair appears more than once (two images within reach, see the
+    module notes) the smallest distance is kept, ties to the smallest shift.
+    """
+    if first.size == 0:
+        return empty_contacts(n, stats)
+    order = np.lexsort((shift[:, 2], shift[:, 1], shift[:, 0], distance, second, first))
+    first, second = first[order], second[order]
+    shift, distance = shift[order], distance[order]
+    keep = np.ones(first.size, np.bool_)
+    keep[1:] = (first[1:] != first[:-1]) | (second[1:] != second[:-1])
+    first, second, shift, distance = first[keep], second[keep], shift[keep], distance[keep]
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(first, minlength=n), out=offsets[1:])
+    return Contacts(np.stack([first, second], axis=1).astype(np.int64),
+                    np.ascontiguousarray(distance), offsets, stats,
+                    np.ascontiguousarray(shift, dtype=np.int64))
+
+
+class PeriodicGrid(Grid):
+    """Any grid of :data:`~grainsim.contact.GRIDS` over spheres and their ghost images.
+
+    Built by :func:`~grainsim.contact.build_grid` when some axis is periodic
+    (``grid="brute"`` tests every image itself instead, independently).  See
+    the module notes for the rules.
+
+    Parameters
+    ----------
+    inner : type
+        The grid class to build over spheres and ghosts.
+    positions, radii, cell_size, margin
+        As for every grid; ``positions`` inside ``[lo, hi]`` along periodic axes.
+    box : (lo, hi)
+    periodic : (3,) bool
+
+    Attributes
+    ----------
+    name : str
+        The inner grid's name.
+    grid : Grid
+        The inner grid, built over ``N + G`` spheres (originals first).
+    ghosts : int
+        Number of ghost images G.
+    """
+
+    name = "periodic"  # replaced by the inner grid's name on each instance
+
+    def __init__(self, positions: Any, radii: Any, cell_size: float | None = None,  # noqa: D417
+                 margin: float = 0.0, *, inner: type, box: Any, periodic: Any) -> None:
+        periodic = validate_periodic(periodic)
+        from .validation import validate_cell_size, validate_margin, validate_particles
+        positions, radii = validate_particles(positions, radii)
+        margin = validate_margin(margin)
+        validate_cell_size(cell_size)
+        lo, hi = validate_periodic_box(box, periodic)
+        n = positions.shape[0]
+        reach = 2.0 * float(radii.max()) + margin if n else margin
+        periodic_reach_check(lo, hi, periodic, reach)
+        check_inside(positions, lo, hi, periodic)
+        t0 = time.perf_counter()
+        gx, self._ghost_of, self._ghost_shift = ghost_images(positions, lo, hi, periodic, reach)
+        self.n = n
+        self.margin = margin
+        self.ghosts = int(gx.shape[0])
+        self.name = inner.name
+        self.box = (lo, hi)
+        self.periodic = periodic
+        ghost_time = time.perf_counter() - t0
+        self.grid = inner(np.concatenate([positions, gx]),
+                          np.concatenate([radii, radii[self._ghost_of]]),
+                          cell_size=cell_size, margin=margin)
+        self.build_seconds = ghost_time + self.grid.build_seconds
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes of the inner grid plus the ghosts' bookkeeping."""
+        return int(self.grid.memory_bytes + self._ghost_of.nbytes + self._ghost_shift.nbytes
+                   + 32 * self.ghosts)
+
+    @property
+    def entries(self) -> int:
+        """Entries of the inner grid (ghosts included)."""
+        return self.grid.entries
+
+    def contacts(self) -> Contacts:
+        """All minimum-image pairs closer than ``r_i + r_j + margin``, with their shifts."""
+        found = self.grid.contacts()
+        t0 = time.perf_counter()
+        n = self.n
+        stats = dict(found.stats)
+        stats["ghosts"] = self.ghosts
+        stats["periodic"] = tuple(AXES[a] for a in np.flatnonzero(self.periodic))
+        a, b = found.pairs[:, 0], found.pairs[:, 1]   # a < b, augmented numbering
+        # Originals come first, so a < b means the lower end is an original only if a < n.
+        # Keep exactly the pairs whose lower-*sphere*-index end is an original.
+        ia = np.where(a < n, a, self._ghost_of[np.maximum(a - n, 0)] if self.ghosts else a)
+        ib = np.where(b < n, b, self._ghost_of[np.maximum(b - n, 0)] if self.ghosts else b)
+        a_original = a < n
+        b_original = b < n
+        keep = (ia != ib) & (((ia < ib) & a_original) | ((ib < ia) & b_original))
+        a, b, ia, ib = a[keep], b[keep], ia[keep], ib[keep]
+        distance = found.distances[keep]
+        shift = np.zeros((a.size, 3), np.int64)
+        # The other end carries the shift, oriented from the lower index to the higher.
+        a_is_low = ia < ib
+        ghost_b = a_is_low & (b >= n)
+        shift[ghost_b] = self._ghost_shift[b[ghost_b] - n]
+        ghost_a = ~a_is_low & (a >= n)
+        shift[ghost_a] = self._ghost_shift[a[ghost_a] - n]
+        first = np.minimum(ia, ib)
+        second = np.maximum(ia, ib)
+        result = canonical_pairs(first, second, shift, distance, n, stats)
+        stats["entries"] = self.grid.entries
+        stats["query_seconds"] = stats.get("query_seconds", 0.0) + time.perf_counter() - t0
+        stats["build_seconds"] = self.build_seconds
+        return result
