@@ -132,9 +132,9 @@ def periodic_reach_check(lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray,
     for a in np.flatnonzero(periodic):
         if length[a] < 2.0 * reach:
             raise ValueError(
-                f"the periodic box is {length[a]!r} long along {AXES[a]}, shorter than twice "
-                f"the largest contact distance ({what} = {reach!r}): a periodic axis must be "
-                f"at least {2.0 * reach!r} long, so that a sphere meets at most one image of "
+                f"the periodic box is {float(length[a])!r} long along {AXES[a]}, shorter than twice "
+                f"the largest contact distance ({what} = {float(reach)!r}): a periodic axis must be "
+                f"at least {float(2.0 * reach)!r} long, so that a sphere meets at most one image of "
                 f"another")
 
 
