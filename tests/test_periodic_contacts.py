@@ -181,9 +181,12 @@ def test_outside_the_box_is_refused_and_wrap_positions_fixes_it():
     c = grainsim.find_contacts(wrapped, [0.5] * 3, box=box, periodic=("x",))
     assert c.pairs.tolist() == [[1, 2]] and c.shifts.tolist() == [[-1, 0, 0]]
     # Far away, and values that round onto hi, land in [lo, hi).
-    far, k = wrap_positions([[-1e-17, 0, 0], [35.0, 0, 0], [-25.0, 0, 0]], box, "x")
+    original = np.array([[-1e-17, 0, 0], [35.0, 0, 0], [-25.0, 0, 0], [-10.0, 0, 0]])
+    far, k = wrap_positions(original, box, "x")
     assert np.all((far[:, 0] >= 0.0) & (far[:, 0] < 10.0))
-    assert k[:, 0].tolist() == [-1, 3, -3]
+    assert k[1:, 0].tolist() == [3, -3, -1]
+    np.testing.assert_allclose(far[:, 0] + 10.0 * k[:, 0], original[:, 0], rtol=0,
+                               atol=np.spacing(10.0))
 
 
 def test_bad_periodic_arguments():
