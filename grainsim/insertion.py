@@ -226,7 +226,8 @@ class Insertion:
         return step >= first and (step - first) % self.every == 0
 
     def batch(self, dt: float, box_lo: np.ndarray, box_hi: np.ndarray, wall_axis: np.ndarray,
-              wall_upper: np.ndarray, positions: np.ndarray, radii: np.ndarray
+              wall_upper: np.ndarray, positions: np.ndarray, radii: np.ndarray,
+              periodic: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Place the batch due now (:meth:`due`); updates the counters.
 
@@ -241,6 +242,9 @@ class Insertion:
             The walls (:attr:`grainsim.physics.walls.Box.wall_axis`, ``wall_upper``).
         positions, radii : (M, 3), (M,) float64
             Active particles now in the simulation (any order).
+        periodic : (3,) bool, optional
+            Periodic axes of the box: overlaps are then tested with the
+            particles' periodic images too.
 
         Returns
         -------
@@ -261,7 +265,7 @@ class Insertion:
         lo = np.maximum(self.lo, box_lo)
         hi = np.minimum(self.hi, box_hi)
         placed_x, placed_r = self._place(rng, want_r, lo, hi, box_lo, box_hi, wall_axis,
-                                         wall_upper, positions, radii)
+                                         wall_upper, positions, radii, periodic)
         self.missed += len(want_r) - len(placed_r)
         self.inserted += len(placed_r)
         self.inserted_mass += float(np.sum(sphere_mass(placed_r, density)))
@@ -312,7 +316,7 @@ class Insertion:
         return radii[:int(np.searchsorted(masses, remaining * (1 + 1e-12), side="right"))]
 
     def _place(self, rng, want_r, lo, hi, box_lo, box_hi, wall_axis, wall_upper, positions,
-               radii) -> tuple[np.ndarray, np.ndarray]:
+               radii, periodic=None) -> tuple[np.ndarray, np.ndarray]:
         """Random overlap-free centres for as many of ``want_r`` as fit, in their order.
 
         Each round proposes a centre for every particle not yet placed; a
@@ -322,7 +326,9 @@ class Insertion:
         if len(want_r) == 0 or np.any(hi <= lo):
             return np.empty((0, 3)), np.empty(0)
         reach = 2.0 * max(float(want_r.max()), float(radii.max()) if len(radii) else 0.0)
-        near = np.all((positions >= lo - reach) & (positions <= hi + reach), axis=1)
+        periodic = np.zeros(3, np.bool_) if periodic is None else np.asarray(periodic, np.bool_)
+        # Along a periodic axis a neighbour may be across the face: keep them all.
+        near = np.all((positions >= lo - reach) & (positions <= hi + reach) | periodic, axis=1)
         fixed_x, fixed_r = positions[near], radii[near]
         accepted = np.zeros(len(want_r), np.bool_)
         where = np.zeros((len(want_r), 3))
@@ -341,7 +347,8 @@ class Insertion:
             done = np.flatnonzero(accepted)
             all_x = np.concatenate([fixed_x, where[done], x])
             all_r = np.concatenate([fixed_r, want_r[done], r])
-            pairs = find_contacts(all_x, all_r, grid="center").pairs
+            pairs = find_contacts(all_x, all_r, grid="center", box=(box_lo, box_hi),
+                                  periodic=periodic).pairs
             base = len(fixed_r) + len(done)
             i, j = pairs[:, 0], pairs[:, 1]  # i < j
             old_new = (i < base) & (j >= base)

@@ -52,7 +52,10 @@ class ContactForces:
         Contact point (m): the middle of the overlap, on the line of centres
         at ``r_i - overlap / 2`` from ``x_i``.
     branch : (K, 3) float64
-        ``x_i - x_j`` (m): from ``j``'s centre to ``i``'s.
+        ``x_i - x_j`` (m): from ``j``'s centre to ``i``'s (to ``j``'s periodic
+        image the pair touches through: ``x_i - (x_j + shifts * L)``).
+    shifts : (K, 3) int64
+        Periodic image shift of ``j`` (zeros without periodic axes).
     """
 
     pairs: np.ndarray
@@ -61,6 +64,11 @@ class ContactForces:
     overlap: np.ndarray
     point: np.ndarray
     branch: np.ndarray
+    shifts: np.ndarray = None  # type: ignore[assignment]  # zeros (K, 3) when not given
+
+    def __post_init__(self) -> None:
+        if self.shifts is None:
+            object.__setattr__(self, "shifts", np.zeros((self.pairs.shape[0], 3), np.int64))
 
     @property
     def force(self) -> np.ndarray:

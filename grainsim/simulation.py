@@ -47,6 +47,7 @@ import numpy as np
 from .contact import find_contacts
 from .contact.find import validate_grid
 from .contact.layout import cell_keys_active
+from .contact.periodic import periodic_reach_check, validate_periodic, wrap_positions
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
 from .insertion import Insertion
@@ -68,7 +69,7 @@ from .physics.contact_models import (
     pair_elastic_energy,
     pair_forces,
 )
-from .physics.history import PairList, build_pair_list, carry_history
+from .physics.history import PairList, apply_wraps, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables, sphere_mass
 from .physics.timestep import default_time_step
@@ -83,8 +84,9 @@ __all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORM
 #: Timer names, in the order a step runs them (``writers``: after the step).
 PHASES = ("integration", "reorder", "grid_build", "pair_search", "history", "forces", "walls",
           "insertion", "writers")
-#: Version of :meth:`Simulation.state_dict`'s layout.
-STATE_FORMAT = 1
+#: Version of :meth:`Simulation.state_dict`'s layout (2: periodic image counters and
+#: pair shifts; format 1 states, which lack them, are still read).
+STATE_FORMAT = 2
 #: Default Verlet skin, as a fraction of the largest radius.
 DEFAULT_SKIN_FRACTION = 0.4
 #: Default limit on overlap / (smaller) radius; beyond it a step is an error.
@@ -168,12 +170,15 @@ class _StepBuffers:
     #: Half-step velocities: scratch of one step, never committed.
     half_velocities: np.ndarray
     half_omegas: np.ndarray
+    #: Periodic image counters.
+    images: np.ndarray
 
     @classmethod
     def empty(cls, n: int, walls: int) -> _StepBuffers:
         vectors = [np.empty((n, 3)) for _ in range(5)]
         return cls(*vectors, np.empty(n, np.bool_), np.empty((n, walls, 3)),
-                   np.empty(n, np.bool_), np.empty((n, 3)), np.empty((n, 3)))
+                   np.empty(n, np.bool_), np.empty((n, 3)), np.empty((n, 3)),
+                   np.zeros((n, 3), np.int64))
 
 
 def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
@@ -220,7 +225,7 @@ _PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_ty
                     "_frozen", "_x",
                     "_v", "_w", "_f", "_t", "_active", "_wall_buf", "_wall_flag",
                     "_wall_force", "_wall_torque", "_wall_ratio", "_removed_step",
-                    "_removed_by")
+                    "_removed_by", "_images")
 
 
 def _grown(array: np.ndarray, rows: int) -> np.ndarray:
@@ -257,7 +262,11 @@ _STATE_ARRAYS = {
     "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
     "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
     "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
+    "images": ("i", ("N", 3)), "verlet_reference_images": ("i", ("N", 3)),
+    "pair_shifts": ("i", ("M", 3)),
 }
+#: Keys new in state format 2 (zeros when a format 1 state is read).
+_STATE_FORMAT_2 = ("images", "verlet_reference_images", "pair_shifts")
 _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
 #: Every key of :meth:`Simulation.state_dict`.
@@ -279,7 +288,17 @@ class Simulation:
         Box corners (m).  Default: the tightest box holding every sphere.
     walls : sequence of str, optional
         Faces that are walls, from ``"x-", "x+", "y-", "y+", "z-", "z+"``;
-        the others are open.  Default: all six.
+        the others are open.  Default: all six, less those of periodic axes.
+    periodic : sequence of str, optional
+        Periodic axes, e.g. ``("x", "y")`` (or three booleans).  They have no
+        walls (naming one is an error) and no open faces: a centre leaving
+        ``[lo, hi)`` comes back through the opposite face, every step, and
+        its image counter (:attr:`images`, LAMMPS' image flags) records it;
+        :attr:`unwrapped_positions` is the continuous trajectory.  Pairs
+        touch through the faces (minimum image, see
+        :mod:`grainsim.contact.periodic`).  Initial positions outside the box
+        along a periodic axis are wrapped in.  Each periodic axis must be at
+        least ``2 * (2 * max(radii) + skin)`` long.  Default: none.
     material : Material or sequence of Material
         One material for every particle, or one per type (with ``types``).
     types : array_like of int, shape (N,), optional
@@ -340,7 +359,8 @@ class Simulation:
 
     def __init__(self, positions: Any, radii: Any, *, velocities: Any = None,
                  angular_velocities: Any = None, box: Any = None,
-                 walls: Sequence[str] = FACES, material: Material | Sequence[Material],
+                 walls: Sequence[str] | None = None, periodic: Sequence[str] = (),
+                 material: Material | Sequence[Material],
                  types: Any = None, frozen: Any = None, wall_material: Material | None = None,
                  model: str = "hertz", grid: str = "center", cell_size: float | None = None,
                  skin: float | None = None, dt: float | None = None,
@@ -351,7 +371,7 @@ class Simulation:
                  ) -> None:
         self._construct(positions, radii, velocities=velocities,
                         angular_velocities=angular_velocities, box=box, walls=walls,
-                        material=material, types=types, frozen=frozen,
+                        periodic=periodic, material=material, types=types, frozen=frozen,
                         wall_material=wall_material, model=model, grid=grid,
                         cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
                         max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
@@ -361,7 +381,7 @@ class Simulation:
             self._run_insertion(insertion)
 
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
-                   material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
+                   periodic, material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
                    gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
@@ -389,11 +409,17 @@ class Simulation:
                                      f"tangential_stiffness on every material; material {k} "
                                      f"lacks them")
 
+        flags = validate_periodic(periodic)
         if box is None:
+            if flags.any():
+                raise ValueError("periodic axes need box=(lo, hi): the box the particles "
+                                 "repeat in")
             if n == 0:
                 raise ValueError("a simulation with no particles needs a box (lo, hi)")
             box = ((x - r[:, None]).min(axis=0), (x + r[:, None]).max(axis=0))
-        self.box = Box.make(box, walls)
+        self.box = Box.make(box, walls, flags)
+        # Positions come in anywhere along periodic axes; the state holds them wrapped.
+        x, images = wrap_positions(x, (self.box.lo, self.box.hi), flags)
         g = np.asarray(gravity, dtype=np.float64)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be a finite 3-vector, got {gravity!r}")
@@ -411,6 +437,10 @@ class Simulation:
                              "skin given")
         skin = validate_margin(DEFAULT_SKIN_FRACTION * float(expected_r.max()) if skin is None
                                else skin, "skin")
+        if expected_r.size:
+            periodic_reach_check(self.box.lo, self.box.hi, flags,
+                                 2.0 * float(expected_r.max()) + skin,
+                                 "2 * max(radii) + skin")
         max_overlap = float(max_overlap)
         if not (0.0 < max_overlap < 1.0):
             raise ValueError(f"max_overlap must lie in (0, 1), got {max_overlap!r}")
@@ -447,6 +477,8 @@ class Simulation:
         self._wall_axis = self.box.wall_axis
         self._wall_upper = self.box.wall_upper
         self._open = self.box.open_faces
+        self._periodic = self.box.periodic_flags
+        self._lengths = self.box.lengths
 
         # ---- state, internal order (starts as input order) --------------------------
         self.n = n
@@ -460,6 +492,7 @@ class Simulation:
         self._types = type_of
         nw = len(self.box.walls)
         self._x, self._v, self._w = x, v, w
+        self._images = images
         self._f = np.zeros((n, 3))
         self._t = np.zeros((n, 3))
         self._active = np.ones(n, np.bool_)
@@ -580,13 +613,15 @@ class Simulation:
     def _check_placement(self) -> None:
         """Initial positions inside the box; overlaps within ``max_overlap``."""
         x = self._x
+        # (Periodic axes were wrapped into the box.)
         outside = np.flatnonzero(((x < self.box.lo) | (x > self.box.hi)).any(axis=1))
         if outside.size:
             k = outside[0]
             raise ValueError(f"particle {k} at {x[k].tolist()} is outside the box "
                              f"lo={self.box.lo.tolist()} hi={self.box.hi.tolist()}")
         contacts = find_contacts(self._x, self._radii, grid=self.grid,
-                                 cell_size=self.cell_size, margin=self.skin)
+                                 cell_size=self.cell_size, margin=self.skin,
+                                 box=(self.box.lo, self.box.hi), periodic=self._periodic)
         pairs = contacts.pairs
         if len(pairs):
             ri = self._radii[pairs[:, 0]]
@@ -621,7 +656,8 @@ class Simulation:
         do not depend on it.
         """
         return {"box": (self.box.lo.tolist(), self.box.hi.tolist()),
-                "walls": tuple(self.box.walls), "material": list(self.materials),
+                "walls": tuple(self.box.walls), "periodic": tuple(self.box.periodic),
+                "material": list(self.materials),
                 "wall_material": self.wall_material, "model": self.model, "grid": self.grid,
                 "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
@@ -646,7 +682,11 @@ class Simulation:
         - ``pairs`` (M, 2) int64 and ``pair_springs`` (M, 3) float64 (m): the
           candidate pair list (stable ids ``i < j``, rows sorted), touching or
           not, with their tangential springs;
-        - ``verlet_reference`` (N, 3) float64 (m): positions at the last pair-list
+        - ``pair_shifts`` (M, 3) int64: each pair's periodic image shift now
+          (separation ``(x_j + s L) - x_i``; zeros without periodic axes);
+        - ``images`` (N, 3) int64: periodic image counters (:attr:`images`);
+        - ``verlet_reference`` (N, 3) float64 (m) and ``verlet_reference_images``
+          (N, 3) int64: positions and image counters at the last pair-list
           build (the next rebuild happens exactly when it would have);
         - ``internal_order`` (N,) int64: the stable id held in each internal row
           (the memory layout; it never changes results);
@@ -688,7 +728,10 @@ class Simulation:
             "torques": self.torques, "wall_springs": self.wall_history,
             "pairs": np.ascontiguousarray(pairs, dtype=np.int64),
             "pair_springs": np.ascontiguousarray(pl.history[order]),
+            "pair_shifts": np.ascontiguousarray(pl.shifts[order]),
+            "images": self.images,
             "verlet_reference": self._stable(pl.reference),
+            "verlet_reference_images": self._stable(pl.reference_images),
             "internal_order": self._ids.copy(),
             "removed_step": self._stable(self._removed_step),
             "removed_by": self._stable(self._removed_by),
@@ -736,6 +779,7 @@ class Simulation:
         self._types, self._frozen = self._types[rows], self._frozen[rows]
         self._ids = order.copy()
         self._x = np.ascontiguousarray(arrays["positions"][order])
+        self._images = np.ascontiguousarray(arrays["images"][order])
         self._v = np.ascontiguousarray(arrays["velocities"][order])
         self._w = np.ascontiguousarray(arrays["angular_velocities"][order])
         self._f = np.ascontiguousarray(arrays["forces"][order])
@@ -757,7 +801,9 @@ class Simulation:
         stable_pairs = arrays["pairs"]
         reference = np.ascontiguousarray(arrays["verlet_reference"][order])
         pl = build_pair_list(index[stable_pairs], np.arange(n, dtype=np.int64), self._ids,
-                             reference)
+                             reference, arrays["pair_shifts"],
+                             np.ascontiguousarray(arrays["verlet_reference_images"][order]),
+                             self._lengths)
         if len(pl):
             key = self._ids[pl.first] * n + pl.key_second
             saved_key = stable_pairs[:, 0] * n + stable_pairs[:, 1]
@@ -828,6 +874,16 @@ class Simulation:
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
                              f"{type(state).__name__}")
+        if state.get("format") == 1 and not any(k in state for k in _STATE_FORMAT_2):
+            # Format 1 had no periodic boundaries: its image counters and shifts are 0.
+            if self._periodic.any():
+                raise ValueError("state['format'] = 1 predates periodic boundaries; this "
+                                 "simulation is periodic")
+            pairs = np.asarray(state.get("pairs", np.empty((0, 2), np.int64)))
+            m = pairs.shape[0] if pairs.ndim == 2 else 0
+            state = {**state, "format": STATE_FORMAT, "images": np.zeros((self.n, 3), np.int64),
+                     "verlet_reference_images": np.zeros((self.n, 3), np.int64),
+                     "pair_shifts": np.zeros((m, 3), np.int64)}
         missing = [k for k in STATE_KEYS if k not in state]
         if missing:
             raise ValueError(f"state lacks the key {missing[0]!r}")
@@ -900,6 +956,13 @@ class Simulation:
         order = arrays["internal_order"]
         if not np.array_equal(np.sort(order), np.arange(self.n)):
             raise ValueError("state['internal_order'] is not a permutation of 0 .. N-1")
+        for key in ("images", "verlet_reference_images"):
+            if np.any(arrays[key][:, ~self._periodic] != 0):
+                raise ValueError(f"state[{key!r}] must be 0 along non-periodic axes")
+        shifts = arrays["pair_shifts"]
+        if np.any(np.abs(shifts) > 1) or np.any(shifts[:, ~self._periodic] != 0):
+            raise ValueError("state['pair_shifts'] must hold -1, 0 or 1 along periodic axes "
+                             "and 0 along the others")
         pairs = arrays["pairs"]
         if len(pairs):
             if pairs.min() < 0 or pairs.max() >= self.n or np.any(pairs[:, 0] >= pairs[:, 1]):
@@ -921,8 +984,37 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """Centres (m), shape (N, 3), input order (a copy)."""
+        """Centres (m), shape (N, 3), input order (a copy); wrapped into the box on periodic axes."""
         return self._stable(self._x)
+
+    @property
+    def images(self) -> np.ndarray:
+        """Periodic image counters, shape (N, 3) int64, input order (LAMMPS' image flags).
+
+        How many box lengths each particle has crossed along each periodic
+        axis (+1 through the upper face); 0 on the other axes.
+        """
+        return self._stable(self._images)
+
+    @property
+    def unwrapped_positions(self) -> np.ndarray:
+        """Centres with the periodic wraps undone, ``positions + images * L`` (m), shape (N, 3)."""
+        return self._stable(self._unwrapped(self._x, self._images))
+
+    def _unwrapped(self, x: np.ndarray, images: np.ndarray) -> np.ndarray:
+        out = x.copy()
+        for a in np.flatnonzero(self._periodic):
+            out[:, a] = x[:, a] + images[:, a] * self._lengths[a]
+        return out
+
+    def _second_images(self, second: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+        """Centres of ``second`` at their pair's image, ``x + s L`` (skipped where s = 0)."""
+        x = self._x[second].copy()
+        for a in np.flatnonzero(self._periodic):
+            s = shifts[:, a]
+            moved = s != 0
+            x[moved, a] = x[moved, a] + s[moved] * self._lengths[a]
+        return x
 
     @property
     def velocities(self) -> np.ndarray:
@@ -1013,7 +1105,9 @@ class Simulation:
         pl = self._pairs
         order = pl.stable_order(self._ids)
         a, b = pl.first[order], pl.second[order]
-        touch = touching(self._x, self._radii, a, b) & self._active[a] & self._active[b]
+        touch = (touching(self._x, self._radii, a, b, shifts=pl.shifts[order],
+                          lengths=self._lengths)
+                 & self._active[a] & self._active[b])
         pairs = np.stack([self._ids[a[touch]], pl.key_second[order][touch]], axis=1)
         return pairs, pl.history[order][touch]
 
@@ -1039,14 +1133,16 @@ class Simulation:
         touch = order[result[order, PAIR_RATIO] >= 0.0]
         first, second = pl.first[touch], pl.second[touch]
         force = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
-        branch = self._x[first] - self._x[second]
+        # Towards the image of ``second`` the pair touches through (periodic axes).
+        branch = self._x[first] - self._second_images(second, pl.shifts[touch])
         distance = np.sqrt(np.einsum("ij,ij->i", branch, branch))
         normal_dir = branch / distance[:, None]
         normal = np.einsum("ij,ij->i", force, normal_dir)[:, None] * normal_dir
         overlap = (self._radii[first] + self._radii[second]) - distance
         point = self._x[first] - (self._radii[first] - 0.5 * overlap)[:, None] * normal_dir
         pairs = np.stack([self._ids[first], pl.key_second[touch]], axis=1).astype(np.int64)
-        return ContactForces(pairs, normal, force - normal, overlap, point, branch)
+        return ContactForces(pairs, normal, force - normal, overlap, point, branch,
+                             np.ascontiguousarray(pl.shifts[touch]))
 
     def _read_only_pair_forces(self) -> tuple[np.ndarray, np.ndarray]:
         """The pair kernel at the current state, springs read only: (stable order, rows)."""
@@ -1057,7 +1153,7 @@ class Simulation:
         order = pl.stable_order(self._ids)
         pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
                     self._radii, self._mass, self._types, self._active, self._props, self.dt,
-                    False, pl.history, np.empty((m, 3)), result)
+                    False, pl.history, np.empty((m, 3)), result, pl.shifts, self._lengths)
         return order, result
 
     def _wall_contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -1162,8 +1258,8 @@ class Simulation:
         # Everything in stable-id order, so the sums do not depend on the internal order.
         order = self._internal_index()
         x = self._x[order]
-        weights = segment_fraction_inside(x[pairs.pairs[:, 1]], x[pairs.pairs[:, 0]], bounds,
-                                          closed_upper=closed)
+        weights = self._branch_weights(self._second_images(order[pairs.pairs[:, 1]], pairs.shifts),
+                                       x[pairs.pairs[:, 0]], bounds, closed)
         sigma = contact_stress(pairs.force, pairs.branch, weights, volume)
         forces, touch = self._wall_contacts()
         for w in range(len(self.box.walls)):
@@ -1176,6 +1272,39 @@ class Simulation:
         inside = self._active[order] & np.all((x >= bounds[0]) & upper, axis=1)
         kinetic = kinetic_stress(self._mass[order][inside], self._v[order][inside], volume)
         return Stress(sigma, kinetic, volume, bounds)
+
+    def _branch_weights(self, start: np.ndarray, x_first: np.ndarray, bounds: np.ndarray,
+                        closed: bool) -> np.ndarray:
+        """Fraction of each branch segment ``start -> x_first`` inside ``bounds``.
+
+        ``start`` is the pair's second centre at its image (``x_j + s L``).
+
+        Along periodic axes a segment that crosses a face is counted with all
+        its pieces: the segment shifted by a box length along every subset of
+        the axes it crosses (at most two cells per axis, as ``|branch| < L/2``).
+        """
+        weights = segment_fraction_inside(start, x_first, bounds, closed_upper=closed)
+        if not self._periodic.any() or not len(start):
+            return weights
+        lo, hi = self.box.lo, self.box.hi
+        crossing = []
+        for a in np.flatnonzero(self._periodic):
+            # Which way the segment leaves the box along a: -1 below lo, +1 above hi.
+            out = np.where(start[:, a] < lo[a], -1, np.where(start[:, a] > hi[a], 1, 0))
+            crossing.append((a, out))
+        for subset in range(1, 1 << len(crossing)):
+            offset = np.zeros_like(start)
+            eligible = np.ones(len(start), np.bool_)
+            for k, (a, out) in enumerate(crossing):
+                if subset >> k & 1:
+                    offset[:, a] = -out * self._lengths[a]
+                    eligible &= out != 0
+            rows = np.flatnonzero(eligible)
+            if rows.size:
+                weights[rows] += segment_fraction_inside(
+                    start[rows] + offset[rows], x_first[rows] + offset[rows], bounds,
+                    closed_upper=closed)
+        return weights
 
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
@@ -1191,7 +1320,8 @@ class Simulation:
         m = self._mass[order][act]
         v = self._v[order][act]
         w = self._w[order][act]
-        x = self._x[order][act]
+        # Unwrapped, so that the potential of tilted gravity is continuous across faces.
+        x = self._unwrapped(self._x, self._images)[order][act]
         inertia = 0.4 * m * self._radii[order][act] ** 2
         kinetic = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
         rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
@@ -1200,7 +1330,7 @@ class Simulation:
         elastic = pair_elastic_energy(self._model_code, pl.first, pl.second,
                                       pl.stable_order(self._ids),
                                       self._x, self._radii, self._types, self._active,
-                                      self._props, pl.history)
+                                      self._props, pl.history, pl.shifts, self._lengths)
         elastic += wall_elastic_energy(self._model_code, order, self._x, self._radii,
                                        self._types, self._active, self.box.lo, self.box.hi,
                                        self._wall_axis, self._wall_upper, self._props,
@@ -1370,7 +1500,8 @@ class Simulation:
         t0 = time.perf_counter()
         act = self._active
         x, r, v = insertion.batch(self.dt, self.box.lo, self.box.hi, self._wall_axis,
-                                  self._wall_upper, self._x[act], self._radii[act])
+                                  self._wall_upper, self._x[act], self._radii[act],
+                                  self._periodic)
         # The rebuild after a batch is timed by its own phases (grid_build, ...).
         self.timings["insertion"] += time.perf_counter() - t0
         if len(r):
@@ -1401,6 +1532,7 @@ class Simulation:
         self._types[new] = type_index
         self._frozen[new] = False
         self._x[new] = x
+        self._images[new] = 0
         self._v[new] = v
         self._w[new] = 0.0
         # Placed clear of everything: gravity is the only force on them.
@@ -1536,7 +1668,7 @@ class Simulation:
         return self
 
     def _build(self, positions: np.ndarray, active: np.ndarray, ids: np.ndarray,
-               radii: np.ndarray, old: PairList | None) -> PairList:
+               radii: np.ndarray, old: PairList | None, images: np.ndarray) -> PairList:
         """New pair list over the active particles, history carried from ``old``."""
         timings = self.timings
         t0 = time.perf_counter()
@@ -1552,16 +1684,18 @@ class Simulation:
             sub_x, sub_r = positions[local], radii[local]
         if n_act >= 1:
             found = find_contacts(sub_x, sub_r, grid=self.grid, cell_size=self.cell_size,
-                                  margin=self.skin)
-            local_pairs = found.pairs
+                                  margin=self.skin, box=(self.box.lo, self.box.hi),
+                                  periodic=self._periodic)
+            local_pairs, shifts = found.pairs, found.shifts
             build = float(found.stats.get("build_seconds", 0.0))
         else:
-            local_pairs = np.empty((0, 2), np.int64)
+            local_pairs, shifts = np.empty((0, 2), np.int64), np.empty((0, 3), np.int64)
             build = 0.0
         t1 = time.perf_counter()
         timings["grid_build"] += build
         timings["pair_search"] += (t1 - t0) - build
-        pl = build_pair_list(local_pairs, local, ids, positions.copy())
+        pl = build_pair_list(local_pairs, local, ids, positions.copy(), shifts, images.copy(),
+                             self._lengths)
         if old is not None and len(pl) and len(old):
             # The old list is in the internal order of before this step (self._ids).
             carry_history(old.start, old.key_second, old.history, self._internal_index(),
@@ -1599,7 +1733,7 @@ class Simulation:
         result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, masses, types, active, self._props, self.dt, update,
-                    pairs.history, history_out, result)
+                    pairs.history, history_out, result, pairs.shifts, self._lengths)
         bad = gather_kick(pairs.neighbor_start, pairs.neighbor_entry, result, positions,
                           velocities, omegas, masses, inv_mass, inv_inertia, active, ids,
                           wall_flag_out, self._wall_force, self._wall_torque,
@@ -1613,7 +1747,8 @@ class Simulation:
         """Pair list and forces of the initial state (no history update, no kick)."""
         if self._ready:
             return
-        self._pairs = self._build(self._x, self._active, self._ids, self._radii, None)
+        self._pairs = self._build(self._x, self._active, self._ids, self._radii, None,
+                                  self._images)
         self.rebuilds += 1
         spare = self._spare
         wall_out, flag_out = spare.wall_springs, spare.wall_flag
@@ -1640,11 +1775,12 @@ class Simulation:
         x2, v2, w2, f2, t2 = (spare.positions, spare.velocities, spare.omegas, spare.forces,
                               spare.torques)
         active2, wall_out, flag_out = spare.active, spare.wall_springs, spare.wall_flag
-        vh, wh = spare.half_velocities, spare.half_omegas
-        moved, left = kick_drift(self._x, self._v, self._w, self._f, self._t, self._inv_mass,
-                                 self._inv_inertia, self._active, self.dt, self.box.lo,
-                                 self.box.hi, self._open, self._pairs.reference, x2, vh, wh,
-                                 active2)
+        vh, wh, images2 = spare.half_velocities, spare.half_omegas, spare.images
+        moved, left, wrapped = kick_drift(
+            self._x, self._v, self._w, self._f, self._t, self._inv_mass, self._inv_inertia,
+            self._active, self.dt, self.box.lo, self.box.hi, self._open, self._pairs.reference,
+            x2, vh, wh, active2, self._periodic, self._lengths, self._images,
+            self._pairs.reference_images, images2)
         removals = self._removals(x2, active2, left) if (left or self._outlets) else None
         removed_step, removed_by = self._removed_step, self._removed_by
         outlet_count, outlet_mass = self._outlet_count, self._outlet_mass
@@ -1676,24 +1812,34 @@ class Simulation:
                 ids, radii, mass, types = ids[perm], radii[perm], mass[perm], types[perm]
                 frozen = frozen[perm]
                 x2, vh, wh, active2 = x2[perm], vh[perm], wh[perm], active2[perm]
+                images2 = images2[perm]
                 inv_mass, inv_inertia = inv_mass[perm], inv_inertia[perm]
                 wall_in, flag_in = wall_in[perm], flag_in[perm]
                 removed_step, removed_by = removed_step[perm], removed_by[perm]
                 reordered = True
                 timings["reorder"] += time.perf_counter() - t0
-            pairs = self._build(x2, active2, ids, radii, self._pairs)
+            pairs = self._build(x2, active2, ids, radii, self._pairs, images2)
+        elif wrapped:
+            # The same pairs, seen from the wrapped positions (undone if the step fails).
+            apply_wraps(self._images, images2, pairs.neighbor_start, pairs.neighbor_entry,
+                        pairs.shifts)
 
         history_out = self._history_out(len(pairs))
         bad = self._forces(x2, vh, wh, active2, ids, radii, mass, inv_mass, inv_inertia, types,
                            pairs, history_out, flag_in, wall_in, flag_out, wall_out, True,
                            f2, t2, True, v2, w2)
         if bad < self.n:
+            if wrapped and not rebuild:
+                apply_wraps(images2, self._images, pairs.neighbor_start, pairs.neighbor_entry,
+                            pairs.shifts)
             raise self._failure(bad, x2, v2, w2, ids, active2)
 
         # ---- commit ----------------------------------------------------------------
         self._spare = _StepBuffers(self._x, self._v, self._w, self._f, self._t, self._active,
-                                   self._wall_buf, self._wall_flag, vh, wh)
+                                   self._wall_buf, self._wall_flag, vh, wh,
+                                   self._images if not reordered else spare.images)
         self._x, self._v, self._w, self._f, self._t = x2, v2, w2, f2, t2
+        self._images = images2
         self._active, self._wall_buf, self._wall_flag = active2, wall_out, flag_out
         if reordered:
             self._ids, self._radii, self._mass, self._types = ids, radii, mass, types

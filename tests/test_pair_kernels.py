@@ -46,7 +46,7 @@ def _reference(first, second, positions, velocities, omegas, radii, masses, type
     for p in range(m):
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
             HERTZ, first[p], second[p], positions, velocities, omegas, radii, masses, types,
-            active, props, dt, True, history[p, 0], history[p, 1], history[p, 2])
+            active, props, dt, True, history[p, 0], history[p, 1], history[p, 2], 0.0, 0.0, 0.0)
         springs[p, 0] = s1
         springs[p, 1] = s2
         springs[p, 2] = s3
@@ -64,7 +64,8 @@ def _run(order, scene, result):
     positions, velocities, omegas, radii, masses, types, active, props, first, second, h = scene
     springs = np.empty_like(h)
     pair_forces(HERTZ, order, first, second, positions, velocities, omegas, radii, masses,
-                types, active, props, 1e-5, True, h, springs, result)
+                types, active, props, 1e-5, True, h, springs, result,
+                np.zeros((first.shape[0], 3), np.int64), np.zeros(3))
     return springs
 
 
@@ -77,7 +78,8 @@ def test_pair_pass_matches_the_scalar_contact_in_any_order():
     touching = expect[:, PAIR_RATIO] >= 0.0
     assert 50 < touching.sum() < m - 50   # both kinds present
     partitioned = np.empty(m, np.int64)
-    touching_first(first, second, positions, radii, partitioned)
+    touching_first(first, second, positions, radii, partitioned,
+                   np.zeros((m, 3), np.int64), np.zeros(3))
     assert sorted(partitioned) == list(range(m))
     for order in (np.arange(m), partitioned, np.random.default_rng(0).permutation(m)):
         result = empty_pair_result(m)

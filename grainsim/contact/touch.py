@@ -20,7 +20,8 @@ __all__ = ["touching"]
 
 
 def touching(positions: np.ndarray, radii: np.ndarray, first: np.ndarray,
-             second: np.ndarray, margin: float = 0.0) -> np.ndarray:
+             second: np.ndarray, margin: float = 0.0, shifts: np.ndarray | None = None,
+             lengths: np.ndarray | None = None) -> np.ndarray:
     """Which pairs ``(first[k], second[k])`` touch (or lie within ``margin``).
 
     Parameters
@@ -33,6 +34,12 @@ def touching(positions: np.ndarray, radii: np.ndarray, first: np.ndarray,
         Indices into ``positions`` and ``radii`` of each pair.
     margin : float
         Extra gap allowed (0: strict touching).
+    shifts : (M, 3) int, optional
+        Periodic image shift of each pair: ``second`` is met at
+        ``x + shifts * lengths`` (the addition skipped where the shift is 0;
+        see :mod:`grainsim.contact.periodic`).
+    lengths : (3,) float, optional
+        Box lengths along periodic axes (with ``shifts``).
 
     Returns
     -------
@@ -45,7 +52,14 @@ def touching(positions: np.ndarray, radii: np.ndarray, first: np.ndarray,
     >>> touching(x, np.ones(3), np.array([0, 0]), np.array([1, 2])).tolist()
     [False, True]
     """
-    d = positions[first] - positions[second]
+    other = positions[second]
+    if shifts is not None:
+        other = other.copy()
+        for a in range(3):
+            moved = shifts[:, a] != 0
+            if moved.any():
+                other[moved, a] = other[moved, a] + shifts[moved, a] * lengths[a]
+    d = positions[first] - other
     squared = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
     reach = (radii[first] + radii[second]) + margin
     return squared < reach * reach

@@ -55,7 +55,7 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
-           "pair_contact", "pair_forces", "touching_first",
+           "image_offset", "pair_contact", "pair_forces", "separation", "touching_first",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.
@@ -153,13 +153,45 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
 
 
 @njit(cache=True, inline="always")
+def image_offset(shifts, p, lengths):
+    """Periodic image offset ``shifts[p] * lengths`` of pair ``p``'s second body, (3 floats).
+
+    ``shifts`` (M, 3) int64, ``lengths`` (3,) float64 box lengths (0 on
+    non-periodic axes, where shifts are 0).
+    """
+    return (shifts[p, 0] * lengths[0], shifts[p, 1] * lengths[1], shifts[p, 2] * lengths[2])
+
+
+@njit(cache=True, inline="always")
+def separation(positions, i, j, ox, oy, oz):
+    """``x_i - (x_j + o)`` per axis, the addition skipped where ``o`` is 0.
+
+    The minimum-image separation of :mod:`grainsim.contact.periodic` (negated:
+    the pair kernels point from ``j`` to ``i``); without an offset it is
+    ``x_i - x_j`` bit for bit.
+    """
+    xj = positions[j, 0]
+    yj = positions[j, 1]
+    zj = positions[j, 2]
+    if ox != 0.0:
+        xj = xj + ox
+    if oy != 0.0:
+        yj = yj + oy
+    if oz != 0.0:
+        zj = zj + oz
+    return positions[i, 0] - xj, positions[i, 1] - yj, positions[i, 2] - zj
+
+
+@njit(cache=True, inline="always")
 def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, types, active,
-                 props, dt, update, h1, h2, h3):
+                 props, dt, update, h1, h2, h3, ox, oy, oz):
     """Force, torques and new history of the candidate pair ``(i, j)``, canonical orientation.
 
     ``i`` is the body with the smaller stable id.  Every kernel that needs a
     pair's force calls this with the pair in that orientation, so both bodies
-    of a pair see the same bits.
+    of a pair see the same bits.  ``ox, oy, oz`` is the periodic image offset
+    of ``j`` (``shift * L``, from :func:`image_offset`): ``j`` is met at
+    ``x_j + o`` (the addition skipped where an offset is 0).
 
     Returns
     -------
@@ -173,9 +205,7 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     ratio : float
         ``delta / min(r_i, r_j)``, -1 if not touching.
     """
-    dx = positions[i, 0] - positions[j, 0]
-    dy = positions[i, 1] - positions[j, 1]
-    dz = positions[i, 2] - positions[j, 2]
+    dx, dy, dz = separation(positions, i, j, ox, oy, oz)
     rsq = dx * dx + dy * dy + dz * dz
     radsum = radii[i] + radii[j]
     # Same test, same rounding as the contact finders: pairs touch iff rsq < radsum^2.
@@ -236,7 +266,7 @@ TOUCH_BLOCK = 1024
 
 
 @njit(cache=True, parallel=True)
-def touching_first(first, second, positions, radii, order):
+def touching_first(first, second, positions, radii, order, shifts, lengths):
     """Within each block of :data:`TOUCH_BLOCK` pairs, those touching now first.
 
     ``order`` (M,) int64 receives the permutation (touching pairs from the
@@ -244,7 +274,8 @@ def touching_first(first, second, positions, radii, order):
     pairs in this order: in a dense bed about half the candidates touch and
     touching lasts many steps, so the touch test's branch becomes predictable,
     while every thread still gets its share of touching pairs.  Any order gives
-    the same results.
+    the same results.  ``shifts`` (M, 3) and ``lengths`` (3,): periodic images
+    (see :func:`image_offset`).
     """
     m = first.shape[0]
     for b in prange((m + TOUCH_BLOCK - 1) // TOUCH_BLOCK):
@@ -253,9 +284,8 @@ def touching_first(first, second, positions, radii, order):
         for p in range(front, back + 1):
             i = first[p]
             j = second[p]
-            dx = positions[i, 0] - positions[j, 0]
-            dy = positions[i, 1] - positions[j, 1]
-            dz = positions[i, 2] - positions[j, 2]
+            ox, oy, oz = image_offset(shifts, p, lengths)
+            dx, dy, dz = separation(positions, i, j, ox, oy, oz)
             radsum = radii[i] + radii[j]
             if dx * dx + dy * dy + dz * dz < radsum * radsum:
                 order[front] = p
@@ -267,7 +297,8 @@ def touching_first(first, second, positions, radii, order):
 
 @njit(cache=True, parallel=True)
 def pair_forces(model, order, first, second, positions, velocities, omegas, radii, masses,
-                types, active, props, dt, update, history_in, history_out, result):
+                types, active, props, dt, update, history_in, history_out, result, shifts,
+                lengths):
     """Forces of every candidate pair, one pair per iteration (no shared writes).
 
     Parameters
@@ -304,12 +335,18 @@ def pair_forces(model, order, first, second, positions, velocities, omegas, radi
         row is only written when its ratio is not already -1: ``result`` must
         start as :func:`empty_pair_result` rows (a pair that keeps not
         touching then costs no writes).
+    shifts : (M, 3) int64
+        Periodic image shift of each pair (zeros without periodic axes).
+    lengths : (3,) float64
+        Box lengths along periodic axes (0 elsewhere); see :func:`image_offset`.
     """
     for q in prange(order.shape[0]):
         p = order[q]
+        ox, oy, oz = image_offset(shifts, p, lengths)
         touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
             model, first[p], second[p], positions, velocities, omegas, radii, masses, types,
-            active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2])
+            active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2],
+            ox, oy, oz)
         history_out[p, 0] = s1
         history_out[p, 1] = s2
         history_out[p, 2] = s3
@@ -352,11 +389,12 @@ def spring_energy(model, delta, reff, props, row, col, s1, s2, s3):
 
 @njit(cache=True)
 def pair_elastic_energy(model, first, second, order, positions, radii, types, active, props,
-                        history):
+                        history, shifts, lengths):
     """Total elastic energy (J) of the touching pairs of a pair list, summed serially in ``order``.
 
     ``order`` (M,) is the permutation of the pairs to sum them in (the stable-id
-    order, so that the total does not depend on the internal order).
+    order, so that the total does not depend on the internal order).  ``shifts``
+    and ``lengths``: periodic images (see :func:`image_offset`).
     """
     total = 0.0
     for q in range(order.shape[0]):
@@ -365,9 +403,8 @@ def pair_elastic_energy(model, first, second, order, positions, radii, types, ac
         j = second[p]
         if not (active[i] and active[j]):
             continue
-        dx = positions[i, 0] - positions[j, 0]
-        dy = positions[i, 1] - positions[j, 1]
-        dz = positions[i, 2] - positions[j, 2]
+        ox, oy, oz = image_offset(shifts, p, lengths)
+        dx, dy, dz = separation(positions, i, j, ox, oy, oz)
         rsq = dx * dx + dy * dy + dz * dz
         radsum = radii[i] + radii[j]
         if rsq < radsum * radsum:

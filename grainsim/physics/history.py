@@ -27,7 +27,7 @@ from numba import njit, prange
 
 from .contact_models import empty_pair_result, touching_first
 
-__all__ = ["PairList", "build_pair_list", "carry_history"]
+__all__ = ["PairList", "apply_wraps", "build_pair_list", "carry_history"]
 
 
 @njit(cache=True)
@@ -55,7 +55,7 @@ def _scatter(key_first, bucket_start, order):
 
 @njit(cache=True, parallel=True)
 def _sort_buckets(order, key_second, bucket_start, first, second, out_first, out_second,
-                  out_key_second):
+                  out_key_second, out_source):
     """Gather pairs bucket by bucket (first body), insertion-sorted by second stable id."""
     n = bucket_start.shape[0] - 1
     for s in prange(n):
@@ -68,10 +68,12 @@ def _sort_buckets(order, key_second, bucket_start, first, second, out_first, out
                 out_key_second[m] = out_key_second[m - 1]
                 out_first[m] = out_first[m - 1]
                 out_second[m] = out_second[m - 1]
+                out_source[m] = out_source[m - 1]
                 m -= 1
             out_key_second[m] = key
             out_first[m] = first[src]
             out_second[m] = second[src]
+            out_source[m] = src
 
 
 @njit(cache=True)
@@ -176,6 +178,13 @@ class PairList:
         Tangential springs (m).
     reference : (N, 3) float64
         Internal-order positions when the list was built (Verlet-skin test).
+    shifts : (M, 3) int64
+        Image shift of each pair under periodic boundaries, now: the
+        separation is ``(x[second] + shifts * L) - x[first]`` (see
+        :mod:`grainsim.contact.periodic`); zeros without periodic axes.  The
+        engine updates it when a particle wraps (:func:`apply_wraps`).
+    reference_images : (N, 3) int64
+        Image counters when the list was built (the frame of ``reference``).
     pair_result, visit_order : ndarray or None
         Scratch of the pair pass, derived from the list (see
         :meth:`force_scratch`); not part of the saved state.
@@ -189,6 +198,10 @@ class PairList:
     neighbor_entry: np.ndarray
     history: np.ndarray
     reference: np.ndarray
+    shifts: np.ndarray
+    reference_images: np.ndarray
+    lengths: np.ndarray = field(default_factory=lambda: np.zeros(3), init=False, repr=False,
+                                compare=False)
     pair_result: np.ndarray | None = field(default=None, init=False, repr=False,
                                            compare=False)
     visit_order: np.ndarray | None = field(default=None, init=False, repr=False,
@@ -222,12 +235,16 @@ class PairList:
         if self.pair_result is None:  # both are made together
             self.pair_result = empty_pair_result(len(self))
             self.visit_order = np.empty(len(self), np.int64)
-            touching_first(self.first, self.second, self.reference, radii, self.visit_order)
+            # (At build time, when this runs, the shifts are those of ``reference``.)
+            touching_first(self.first, self.second, self.reference, radii, self.visit_order,
+                           self.shifts, self.lengths)
         return self.pair_result, self.visit_order
 
 
 def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids: np.ndarray,
-                    reference: np.ndarray) -> PairList:
+                    reference: np.ndarray, shifts: np.ndarray | None = None,
+                    reference_images: np.ndarray | None = None,
+                    lengths: np.ndarray | None = None) -> PairList:
     """Orient candidate pairs by stable id, sort them and index them for the gather kernel.
 
     Parameters
@@ -240,6 +257,14 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
         Stable id of each internal particle (a permutation of ``0..N-1``).
     reference : (N, 3) float64
         Positions at build time (kept, not copied).
+    shifts : (M, 3) int64, optional
+        Image shift of each local pair, from its first to its second end (as
+        :attr:`grainsim.contact.Contacts.shifts`); negated where the
+        canonical orientation swaps the pair.  Default zeros.
+    reference_images : (N, 3) int64, optional
+        Image counters at build time (kept).  Default zeros.
+    lengths : (3,) float64, optional
+        Box lengths of periodic axes (0 elsewhere).  Default zeros.
 
     Returns
     -------
@@ -259,10 +284,47 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
     out_first = np.empty(m, np.int64)
     out_second = np.empty(m, np.int64)
     out_key_second = np.empty(m, np.int64)
+    out_source = np.empty(m, np.int64)
     _sort_buckets(order, key_second, start, first, second, out_first, out_second,
-                  out_key_second)
+                  out_key_second, out_source)
     neighbor_start = np.zeros(n + 1, np.int64)
     neighbor_entry = np.empty(2 * m, np.int64)
     _neighbor_csr(out_first, out_second, ids, n, neighbor_start, neighbor_entry)
-    return PairList(out_first, out_second, out_key_second, start, neighbor_start,
-                    neighbor_entry, np.zeros((m, 3), np.float64), reference)
+    if shifts is None or m == 0:
+        out_shifts = np.zeros((m, 3), np.int64)
+    else:
+        # Where _orient swapped the ends the shift changes sign.
+        swapped = local_to_internal[local_pairs[:, 0]] != first
+        oriented = np.where(swapped[:, None], -shifts, shifts)
+        out_shifts = np.ascontiguousarray(oriented[out_source], dtype=np.int64)
+    if reference_images is None:
+        reference_images = np.zeros((n, 3), np.int64)
+    pl = PairList(out_first, out_second, out_key_second, start, neighbor_start,
+                  neighbor_entry, np.zeros((m, 3), np.float64), reference, out_shifts,
+                  reference_images)
+    pl.lengths = np.zeros(3) if lengths is None else np.asarray(lengths, np.float64)
+    return pl
+
+
+@njit(cache=True)
+def apply_wraps(images_before, images_after, neighbor_start, neighbor_entry, shifts):
+    """Update pair shifts for the particles wrapped in one step (in place).
+
+    A particle ``q`` wrapped by ``w = images_after[q] - images_before[q]`` (its
+    coordinate moved by ``-w L``) keeps every separation when the shifts of its
+    pairs move by ``+w`` where it is the pair's second body and ``-w`` where it
+    is the first.  Only the pairs of wrapped particles are visited (serially:
+    two wrapped ends of one pair both write its row).  Passing
+    ``images_before`` and ``images_after`` swapped undoes it exactly.
+    """
+    for q in range(images_before.shape[0]):
+        for c in range(3):
+            w = images_after[q, c] - images_before[q, c]
+            if w == 0:
+                continue
+            for e in range(neighbor_start[q], neighbor_start[q + 1]):
+                entry = neighbor_entry[e]
+                if entry < 0:       # q is the second body of pair ~entry
+                    shifts[~entry, c] += w
+                else:               # q is the first body
+                    shifts[entry, c] -= w

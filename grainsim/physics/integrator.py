@@ -35,8 +35,13 @@ __all__ = ["kick_drift", "gather_kick"]
 @njit(cache=True, parallel=True)
 def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_inertia, active,
                dt, lo, hi, open_faces, reference, new_positions, new_velocities, new_omegas,
-               new_active):
-    """First half kick and drift; deactivates particles leaving through open faces.
+               new_active, periodic, length, images, reference_images, new_images):
+    """First half kick and drift; wraps periodic axes; deactivates particles leaving.
+
+    Along a periodic axis a centre that drifts out of ``[lo, hi)`` is wrapped
+    back by one box length (``x -= L`` past ``hi``, ``x += L`` below ``lo``; as
+    many lengths as needed in general) and its image counter moves by as
+    many; an unwrapped centre is ``x + images * L``.
 
     Parameters
     ----------
@@ -54,6 +59,16 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
     new_positions, new_velocities, new_omegas : (N, 3) float64, out
         Positions at ``t + dt``, half-step velocities.
     new_active : (N,) bool, out
+    periodic : (3,) bool
+        Periodic axes.
+    length : (3,) float64
+        Box length along periodic axes.
+    images, reference_images : (N, 3) int64
+        Image counters now and at the last pair-list build: the displacement
+        from ``reference`` is measured unwrapped, ``(x - reference) +
+        (images - reference_images) * L``.
+    new_images : (N, 3) int64, out
+        Image counters after this step's wrapping.
 
     Returns
     -------
@@ -61,11 +76,16 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
         Largest squared displacement from ``reference`` of an active particle.
     left : int
         Number of particles that left through an open face in this step.
+    wrapped : int
+        Number of particles wrapped across a periodic face in this step.
     """
     dtf = 0.5 * dt
     moved = 0.0
     left = 0
+    wrapped = 0
     for i in prange(positions.shape[0]):
+        for c in range(3):
+            new_images[i, c] = images[i, c]
         if not active[i]:
             for c in range(3):
                 new_positions[i, c] = positions[i, c]
@@ -75,22 +95,54 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
             continue
         d2 = 0.0
         leaves = False
+        wraps = False
         for c in range(3):
             v = velocities[i, c] + dtf * forces[i, c] * inv_mass[i]
             x = positions[i, c] + dt * v
             new_velocities[i, c] = v
             new_omegas[i, c] = omegas[i, c] + dtf * torques[i, c] * inv_inertia[i]
-            new_positions[i, c] = x
             if (open_faces[c, 0] and x < lo[c]) or (open_faces[c, 1] and x > hi[c]):
                 leaves = True
             d = x - reference[i, c]
+            if periodic[c]:
+                # Unwrapped displacement since the build (the reference is in the
+                # build's frame), then the wrap itself.
+                k = images[i, c] - reference_images[i, c]
+                if k != 0:
+                    d += k * length[c]
+                if x >= hi[c] or x < lo[c]:
+                    x, shift = wrap_coordinate(x, lo[c], hi[c], length[c])
+                    new_images[i, c] = images[i, c] + shift
+                    wraps = True
+            new_positions[i, c] = x
             d2 += d * d
         new_active[i] = not leaves
+        if wraps:
+            wrapped += 1
         if leaves:
             left += 1
         else:
             moved = max(moved, d2)
-    return moved, left
+    return moved, left, wrapped
+
+
+@njit(cache=True, inline="always")
+def wrap_coordinate(x, lo, hi, length):
+    """``x`` moved by whole box lengths into ``[lo, hi)``, and the lengths taken off.
+
+    One subtraction or addition of ``length`` in the usual case of a step
+    across a face; the same result as :func:`grainsim.contact.periodic.wrap_positions`.
+    """
+    k = np.floor((x - lo) / length)
+    y = x - k * length
+    if y >= hi:
+        k += 1.0
+        y -= length
+    if y < lo:
+        k -= 1.0
+        y += length
+    y = min(max(y, lo), np.nextafter(hi, lo))
+    return y, np.int64(k)
 
 
 @njit(cache=True, parallel=True)

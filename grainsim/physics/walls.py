@@ -13,7 +13,8 @@ sphere of radius ``r`` at distance ``d`` from the plane,
   (:func:`grainsim.physics.contact_models.contact_force`).
 
 A particle whose centre crosses an open face leaves the simulation (see
-:mod:`grainsim.physics.integrator`).
+:mod:`grainsim.physics.integrator`).  A periodic axis has neither walls nor
+open faces: particles wrap around it (:mod:`grainsim.contact.periodic`).
 """
 
 from __future__ import annotations
@@ -42,16 +43,24 @@ class Box:
     lo, hi : (3,) float64
         Lower and upper corners (m), ``lo < hi`` on every axis.
     walls : tuple of str
-        Faces that are walls, a subset of :data:`FACES`; the others are open.
+        Faces that are walls, a subset of :data:`FACES`; the others are open
+        (except those of periodic axes).
+    periodic : tuple of str
+        Periodic axes, a subset of ``("x", "y", "z")`` in that order.
     """
 
     lo: np.ndarray
     hi: np.ndarray
     walls: tuple[str, ...]
+    periodic: tuple[str, ...] = ()
 
     @classmethod
-    def make(cls, box, walls: Iterable[str]) -> Box:
-        """Validate ``box = (lo, hi)`` and ``walls`` (names from :data:`FACES`)."""
+    def make(cls, box, walls: Iterable[str] | None, periodic: Iterable[str] = ()) -> Box:
+        """Validate ``box = (lo, hi)``, ``walls`` (names from :data:`FACES`) and ``periodic``.
+
+        ``walls=None`` means every face of a non-periodic axis.  A wall on a
+        periodic axis is a ``ValueError``.
+        """
         try:
             lo, hi = box
         except (TypeError, ValueError):
@@ -65,6 +74,10 @@ class Box:
         if not np.all(lo < hi):
             raise ValueError(f"box needs lo < hi on every axis, got lo={lo.tolist()} "
                              f"hi={hi.tolist()}")
+        from ..contact.periodic import AXES, validate_periodic
+        flags = validate_periodic(periodic)
+        if walls is None:
+            walls = tuple(f for f in FACES if not flags[FACES.index(f) // 2])
         if isinstance(walls, str):
             walls = (walls,)
         try:
@@ -76,8 +89,22 @@ class Box:
                 raise ValueError(f"unknown wall name {w!r}; faces are {list(FACES)}")
         if len(set(walls)) != len(walls):
             raise ValueError(f"walls names a face twice: {list(walls)}")
+        for w in walls:
+            if flags[FACES.index(w) // 2]:
+                raise ValueError(f"wall {w!r} is on the periodic axis {w[0]!r}: a periodic axis "
+                                 f"has no walls (leave its faces out of walls)")
         ordered = tuple(f for f in FACES if f in walls)
-        return cls(lo, hi, ordered)
+        return cls(lo, hi, ordered, tuple(a for a, p in zip(AXES, flags) if p))
+
+    @property
+    def periodic_flags(self) -> np.ndarray:
+        """Whether each axis is periodic, shape (3,) bool."""
+        return np.array([a in self.periodic for a in "xyz"], np.bool_)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Box length ``hi - lo`` along periodic axes, 0 along the others, shape (3,)."""
+        return np.where(self.periodic_flags, self.hi - self.lo, 0.0)
 
     @property
     def wall_axis(self) -> np.ndarray:
@@ -91,8 +118,11 @@ class Box:
 
     @property
     def open_faces(self) -> np.ndarray:
-        """Open faces as a (3, 2) bool array: ``[axis, side]``, side 0 lower, 1 upper."""
+        """Open faces as a (3, 2) bool array: ``[axis, side]``, side 0 lower, 1 upper.
+
+        Faces of periodic axes are not open."""
         out = np.ones((3, 2), dtype=np.bool_)
+        out[self.periodic_flags] = False
         for w in self.walls:
             k = FACES.index(w)
             out[k // 2, k % 2] = False
