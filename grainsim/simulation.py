@@ -874,7 +874,10 @@ class Simulation:
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
                              f"{type(state).__name__}")
-        if state.get("format") == 1 and not any(k in state for k in _STATE_FORMAT_2):
+        fmt = state.get("format")
+        format_1 = (isinstance(fmt, (int, np.integer)) and not isinstance(fmt, bool)
+                    and int(fmt) == 1)
+        if format_1 and not any(k in state for k in _STATE_FORMAT_2):
             # Format 1 had no periodic boundaries: its image counters and shifts are 0.
             if self._periodic.any():
                 raise ValueError("state['format'] = 1 predates periodic boundaries; this "

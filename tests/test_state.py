@@ -145,7 +145,7 @@ def _bad(middle, **change):
 @pytest.mark.parametrize("change, match", [
     (dict(pairs=KeyError), "lacks the key 'pairs'"),
     (dict(extra=1), "unknown key 'extra'"),
-    (dict(format=2), "format"),
+    (dict(format=3), "format"),
     (dict(positions=np.zeros((3, 3))), r"state\['positions'\] has shape"),
     (dict(velocities="fast"), r"state\['velocities'\] must be a NumPy array"),
     (dict(active=np.ones(448, np.int64)), r"state\['active'\] has dtype int64"),

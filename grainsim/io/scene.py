@@ -12,7 +12,10 @@ Schema
     ``lo``, ``hi`` : 3 numbers (m), required, ``lo < hi`` on every axis.
     ``walls`` : list of faces from ``"x-" "x+" "y-" "y+" "z-" "z+"`` that are
     walls; the others are open (particles leaving through them are removed).
-    Default: all six.
+    Default: all six, less those of periodic axes.
+    ``periodic`` : list of axes from ``"x" "y" "z"`` that are periodic
+    (particles wrap around them; no walls there: naming one is an error).
+    Default: none.
 ``[particles]`` (required; ``count = 0`` with insertions), either read from a file:
     ``file`` : path of a ``.csv`` or ``.npz`` particle file, relative to the
     scene file (columns: :mod:`grainsim.io.particles_file`).
@@ -164,6 +167,7 @@ class Scene:
         options: dict[str, Any] = {
             "box": (np.array(c["box"]["lo"]), np.array(c["box"]["hi"])),
             "walls": tuple(c["box"]["walls"]),
+            "periodic": tuple(c["box"].get("periodic", ())),
             "model": physics["model"],
             "gravity": tuple(physics["gravity"]),
             "max_overlap": physics["max_overlap"],

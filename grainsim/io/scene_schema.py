@@ -213,16 +213,28 @@ def _corners(ctx: SceneContext, key: str, spec: dict, error_key: str) -> tuple[l
 
 # ---- sections --------------------------------------------------------------------------
 def _box(ctx: SceneContext, raw: Any) -> dict:
-    box = _table(ctx, "box", raw, ("lo", "hi", "walls"), ("lo", "hi"))
+    box = _table(ctx, "box", raw, ("lo", "hi", "walls", "periodic"), ("lo", "hi"))
     lo, hi = _corners(ctx, "box", box, "box.hi")
-    walls = box.get("walls", list(FACES))
+    periodic = box.get("periodic", [])
+    if not isinstance(periodic, list):
+        raise ctx.error("box.periodic", f"expected a list of axis names, got {periodic!r}")
+    for k, axis in enumerate(periodic):
+        _string(ctx, f"box.periodic[{k}]", axis, ("x", "y", "z"))
+    if len(set(periodic)) != len(periodic):
+        raise ctx.error("box.periodic", f"an axis is named twice: {periodic}")
+    # A periodic axis has no walls: by default every face of the other axes is one.
+    walls = box.get("walls", [f for f in FACES if f[0] not in periodic])
     if not isinstance(walls, list):
         raise ctx.error("box.walls", f"expected a list of face names, got {walls!r}")
     for k, wall in enumerate(walls):
         _string(ctx, f"box.walls[{k}]", wall, FACES)
+        if wall[0] in periodic:
+            raise ctx.error(f"box.walls[{k}]", f"wall {wall!r} is on the periodic axis "
+                                               f"{wall[0]!r}: a periodic axis has no walls")
     if len(set(walls)) != len(walls):
         raise ctx.error("box.walls", f"a face is named twice: {walls}")
-    return {"lo": lo, "hi": hi, "walls": [f for f in FACES if f in walls]}
+    return {"lo": lo, "hi": hi, "walls": [f for f in FACES if f in walls],
+            "periodic": [a for a in "xyz" if a in periodic]}
 
 
 def _radius(ctx: SceneContext, raw: Any) -> dict:
