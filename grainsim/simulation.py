@@ -73,7 +73,7 @@ from .physics.history import PairList, apply_wraps, build_pair_list, carry_histo
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables, sphere_mass
 from .physics.timestep import default_time_step
-from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
+from .physics.walls import Box, wall_elastic_energy, wall_forces_sparse
 from .threads import threads as thread_count
 from .threads import validate_threads
 from .triggers import Periodic, Trigger
@@ -381,8 +381,9 @@ class Simulation:
             self._run_insertion(insertion)
 
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
-                   periodic, material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
-                   gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
+                   periodic, material, types, frozen, wall_material, model, grid, cell_size,
+                   skin, dt, gravity, max_overlap, reorder_every, threads, outlets,
+                   insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -987,7 +988,7 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """Centres (m), shape (N, 3), input order (a copy); wrapped into the box on periodic axes."""
+        """Centres (m), shape (N, 3), input order (a copy); in ``[lo, hi)`` on periodic axes."""
         return self._stable(self._x)
 
     @property
@@ -1550,7 +1551,8 @@ class Simulation:
         if self._ready:
             old = self._pairs
             old.start = np.concatenate([old.start, np.full(k, old.start[-1])])
-            self._pairs = self._build(self._x, self._active, self._ids, self._radii, old)
+            self._pairs = self._build(self._x, self._active, self._ids, self._radii, old,
+                                      self._images)
             self.rebuilds += 1
         self._state_changed()
 

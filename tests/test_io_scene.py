@@ -263,6 +263,10 @@ BAD_SCENES = {
     "file and count": (edit("count = 60", 'file = "x.csv"\ncount = 60'), "particles.count",
                        r"^count", "not both"),
     "not toml": (edit("seed = 3", "seed = = 3"), None, r"^seed", "not valid TOML"),
+    "wall on a periodic axis": (edit("walls = [", 'periodic = ["x"]\nwalls = ['),
+                                "box.walls[0]", r"^walls", "periodic axis 'x'"),
+    "unknown periodic axis": (edit("walls = [", 'periodic = ["w"]\nwalls = ['),
+                              "box.periodic[0]", r"^periodic", "'w'"),
 }
 
 

@@ -132,10 +132,10 @@ def periodic_reach_check(lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray,
     for a in np.flatnonzero(periodic):
         if length[a] < 2.0 * reach:
             raise ValueError(
-                f"the periodic box is {float(length[a])!r} long along {AXES[a]}, shorter than twice "
-                f"the largest contact distance ({what} = {float(reach)!r}): a periodic axis must be "
-                f"at least {float(2.0 * reach)!r} long, so that a sphere meets at most one image of "
-                f"another")
+                f"the periodic box is {float(length[a])!r} long along {AXES[a]}, shorter "
+                f"than twice the largest contact distance ({what} = {float(reach)!r}): a "
+                f"periodic axis must be at least {float(2.0 * reach)!r} long, so that a "
+                f"sphere meets at most one image of another")
 
 
 def check_inside(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray,
