@@ -275,3 +275,23 @@ threads = 1
     # The round trip through TOML keeps the periodic axes.
     again = parse_scene(scene.to_toml(), tmp_path / "again.toml")
     assert again.config["box"]["periodic"] == ["x", "y"]
+
+
+def test_insertion_checks_overlaps_across_periodic_faces():
+    """Particles sit at the upper x face; a region at the lower face fills around their images."""
+    box = ([0.0, 0.0, 0.0], [0.01, 0.01, 0.01])
+    yz = np.stack(np.meshgrid(np.linspace(1e-3, 9e-3, 5), np.linspace(1e-3, 9e-3, 5),
+                              indexing="ij"), -1).reshape(-1, 2)
+    x = np.column_stack([np.full(len(yz), 0.0096), yz])
+    insertion = grainsim.Insertion(region=([0.0, 0.0, 0.0], [0.002, 0.01, 0.01]),
+                                   rate=1e7, count=60, radius=0.5e-3, seed=4)
+    sim = grainsim.Simulation.from_arrays(x, np.full(len(x), 0.8e-3), box=box,
+                                          periodic=("x",), material=MAT, gravity=(0, 0, 0),
+                                          dt=1e-6, skin=0.1e-3, insertions=[insertion])
+    assert sim.n > len(x)
+    found = grainsim.find_contacts(sim.positions, sim.radii, box=box, periodic=("x",))
+    assert len(found) == 0    # nothing placed on an image of the particles at x = 9.6 mm
+    plain = grainsim.find_contacts(sim.positions, sim.radii)
+    assert len(plain) == 0
+    near_face = sim.positions[len(x):, 0] < 0.8e-3
+    assert near_face.any()    # some were placed where the images reach
