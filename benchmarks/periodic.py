@@ -34,9 +34,9 @@ def main(n: int = 100_000) -> None:
     print(f"find_contacts, N = {n}, solid fraction 0.5, radii in [0.5, 1], "
           f"{grainsim.contact.sorting.thread_count()} threads")
     for grid in ("center", "overlap", "hierarchical"):
-        plain = _median(lambda: grainsim.find_contacts(x, r, grid=grid))
-        periodic = _median(lambda: grainsim.find_contacts(x, r, grid=grid, box=box,
-                                                          periodic=(True, True, True)))
+        plain = _median(lambda grid=grid: grainsim.find_contacts(x, r, grid=grid))
+        periodic = _median(lambda grid=grid: grainsim.find_contacts(
+            x, r, grid=grid, box=box, periodic=(True, True, True)))
         print(f"  {grid:13s} open {1e9 * plain / n:7.1f} ns/particle   periodic xyz "
               f"{1e9 * periodic / n:7.1f} ns/particle   ratio {periodic / plain:.2f}")
 
