@@ -488,6 +488,7 @@ class Simulation:
         self._mass = mass
         # Frozen particles take part in contacts but never move: no kick reaches them.
         self._frozen = frozen_of
+        self._any_frozen = bool(frozen_of.any())
         self._inv_mass = np.where(frozen_of, 0.0, 1.0 / mass)
         self._inv_inertia = np.where(frozen_of, 0.0, 1.0 / (0.4 * mass * r * r))
         self._types = type_of
@@ -623,11 +624,15 @@ class Simulation:
         contacts = find_contacts(self._x, self._radii, grid=self.grid,
                                  cell_size=self.cell_size, margin=self.skin,
                                  box=(self.box.lo, self.box.hi), periodic=self._periodic)
-        pairs = contacts.pairs
+        pairs, distances = contacts.pairs, contacts.distances
+        if len(pairs) and self._any_frozen:
+            # Frozen particles never meet each other (see _build): they may overlap.
+            apart = ~(self._frozen[pairs[:, 0]] & self._frozen[pairs[:, 1]])
+            pairs, distances = pairs[apart], distances[apart]
         if len(pairs):
             ri = self._radii[pairs[:, 0]]
             rj = self._radii[pairs[:, 1]]
-            ratio = ((ri + rj) - contacts.distances) / np.minimum(ri, rj)
+            ratio = ((ri + rj) - distances) / np.minimum(ri, rj)
             k = int(np.argmax(ratio))
             if ratio[k] > self.max_overlap:
                 i, j = pairs[k]
@@ -1552,7 +1557,7 @@ class Simulation:
             old = self._pairs
             old.start = np.concatenate([old.start, np.full(k, old.start[-1])])
             self._pairs = self._build(self._x, self._active, self._ids, self._radii, old,
-                                      self._images)
+                                      self._images, self._frozen)
             self.rebuilds += 1
         self._state_changed()
 
@@ -1673,8 +1678,13 @@ class Simulation:
         return self
 
     def _build(self, positions: np.ndarray, active: np.ndarray, ids: np.ndarray,
-               radii: np.ndarray, old: PairList | None, images: np.ndarray) -> PairList:
-        """New pair list over the active particles, history carried from ``old``."""
+               radii: np.ndarray, old: PairList | None, images: np.ndarray,
+               frozen: np.ndarray) -> PairList:
+        """New pair list over the active particles, history carried from ``old``.
+
+        Pairs of two frozen particles are left out (as LAMMPS' ``neigh_modify
+        exclude``): neither moves, so their force would change nothing.
+        """
         timings = self.timings
         t0 = time.perf_counter()
         n_act = int(np.count_nonzero(active))
@@ -1693,6 +1703,10 @@ class Simulation:
                                   periodic=self._periodic)
             local_pairs, shifts = found.pairs, found.shifts
             build = float(found.stats.get("build_seconds", 0.0))
+            if self._any_frozen and len(local_pairs):
+                both = frozen[local[local_pairs[:, 0]]] & frozen[local[local_pairs[:, 1]]]
+                if both.any():
+                    local_pairs, shifts = local_pairs[~both], shifts[~both]
         else:
             local_pairs, shifts = np.empty((0, 2), np.int64), np.empty((0, 3), np.int64)
             build = 0.0
@@ -1753,7 +1767,7 @@ class Simulation:
         if self._ready:
             return
         self._pairs = self._build(self._x, self._active, self._ids, self._radii, None,
-                                  self._images)
+                                  self._images, self._frozen)
         self.rebuilds += 1
         spare = self._spare
         wall_out, flag_out = spare.wall_springs, spare.wall_flag
@@ -1823,7 +1837,7 @@ class Simulation:
                 removed_step, removed_by = removed_step[perm], removed_by[perm]
                 reordered = True
                 timings["reorder"] += time.perf_counter() - t0
-            pairs = self._build(x2, active2, ids, radii, self._pairs, images2)
+            pairs = self._build(x2, active2, ids, radii, self._pairs, images2, frozen)
         elif wrapped:
             # The same pairs, seen from the wrapped positions (undone if the step fails).
             apply_wraps(self._images, images2, pairs.neighbor_start, pairs.neighbor_entry,

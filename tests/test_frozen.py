@@ -136,3 +136,27 @@ every = 1000
     (tmp_path / "bad.toml").write_text(bad)
     with pytest.raises(grainsim.io.SceneError, match="frozen_types"):
         grainsim.io.read_scene(tmp_path / "bad.toml")
+
+
+def test_frozen_particles_may_overlap_each_other_and_never_interact():
+    """A rough base may overlap itself (LAMMPS' chute base does): frozen-frozen pairs are
+    left out of the pair list, as ``neigh_modify exclude group bottom bottom``."""
+    base = np.array([[1.0e-3, 1.0e-3, 1.0e-3], [1.6e-3, 1.0e-3, 1.0e-3]])   # 70 % overlap
+    ball = np.array([[1.3e-3, 1.0e-3, 2.967e-3]])                        # just touching
+    radii = np.full(3, 1.0e-3)
+    box = ((0.0, 0.0, -0.01), (0.01, 0.01, 0.02))
+    sim = grainsim.Simulation.from_arrays(np.vstack([base, ball]), radii, box=box, walls=(),
+                                          material=MAT, frozen=[True, True, False])
+    assert not np.any(np.all(sim.contacts()[0] < 2, axis=1))
+    sim.run(5000)                                         # comes to rest on the base
+    pairs = sim.contact_forces().pairs
+    assert not np.any(np.all(pairs < 2, axis=1))          # no base-base contact
+    assert np.any(pairs[:, 1] == 2)                       # the ball rests on the base
+    # At rest, the base carries the ball's weight.
+    weight = sim.masses[2] * 9.81
+    np.testing.assert_allclose(sim.frozen_force(), [0.0, 0.0, -weight], rtol=0,
+                               atol=1e-3 * weight)
+    # Without freezing the same overlap is refused before any work.
+    with pytest.raises(ValueError, match="overlap by"):
+        grainsim.Simulation.from_arrays(np.vstack([base, ball]), radii, box=box, walls=(),
+                                        material=MAT)
