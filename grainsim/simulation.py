@@ -71,6 +71,7 @@ from .physics.contact_models import (
 from .physics.history import PairList, build_pair_list, carry_history
 from .physics.integrator import gather_kick, kick_drift
 from .physics.materials import Material, pair_tables, sphere_mass
+from .physics.rolling import ROLLING_HISTORY, rolling_code
 from .physics.timestep import default_time_step
 from .physics.walls import FACES, Box, wall_elastic_energy, wall_forces_sparse
 from .threads import threads as thread_count
@@ -170,9 +171,9 @@ class _StepBuffers:
     half_omegas: np.ndarray
 
     @classmethod
-    def empty(cls, n: int, walls: int) -> _StepBuffers:
+    def empty(cls, n: int, walls: int, width: int = 3) -> _StepBuffers:
         vectors = [np.empty((n, 3)) for _ in range(5)]
-        return cls(*vectors, np.empty(n, np.bool_), np.empty((n, walls, 3)),
+        return cls(*vectors, np.empty(n, np.bool_), np.empty((n, walls, width)),
                    np.empty(n, np.bool_), np.empty((n, 3)), np.empty((n, 3)))
 
 
@@ -244,8 +245,8 @@ def _grown(array: np.ndarray, rows: int) -> np.ndarray:
     return buffer[:rows]
 
 
-#: Array keys of a state dict: name -> (dtype kind, shape with N, M, W, K, J for
-#: particles, pairs, walls, outlets and insertions).
+#: Array keys of a state dict: name -> (dtype kind, shape with N, M, W, K, J, H for
+#: particles, pairs, walls, outlets, insertions and rolling-history components).
 _STATE_ARRAYS = {
     "ids": ("i", ("N",)), "radii": ("f", ("N",)), "types": ("i", ("N",)),
     "active": ("b", ("N",)), "positions": ("f", ("N", 3)), "velocities": ("f", ("N", 3)),
@@ -254,6 +255,7 @@ _STATE_ARRAYS = {
     "pairs": ("i", ("M", 2)), "pair_springs": ("f", ("M", 3)),
     "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
     "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)), "frozen": ("b", ("N",)),
+    "wall_rolling": ("f", ("N", "W", "H")), "pair_rolling": ("f", ("M", "H")),
     "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
     "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
     "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
@@ -262,6 +264,9 @@ _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
 #: Every key of :meth:`Simulation.state_dict`.
 STATE_KEYS = tuple(_STATE_ARRAYS) + _STATE_INTEGERS + _STATE_FLOATS
+#: Keys a state may lack when it has no rolling history (H = 0): states written
+#: before rolling resistance existed still load.
+_ROLLING_KEYS = ("wall_rolling", "pair_rolling")
 
 
 class Simulation:
@@ -291,10 +296,20 @@ class Simulation:
     wall_material : Material, optional
         Material of the walls.  Default: each particle meets a wall of its own
         material.
-    model : {"hertz", "linear"}
-        Hertz–Mindlin with tangential history (LIGGGHTS 3.8), or linear
+    model : {"hertz", "linear", "hooke"}
+        Hertz–Mindlin with tangential history (LIGGGHTS 3.8), linear
         spring–dashpot with tangential history (needs the materials'
-        ``normal_stiffness`` and ``tangential_stiffness``).
+        ``normal_stiffness`` and ``tangential_stiffness``), or LAMMPS'
+        ``gran/hooke/history`` (needs ``normal_stiffness`` and
+        ``normal_damping``; see :mod:`grainsim.physics.contact_models`).
+    rolling_model : {"epsd2", "cdt", "none"}
+        Rolling resistance as LIGGGHTS 3.8's ``rolling_friction epsd2`` (an
+        elastic–plastic rolling spring, 3 more history components per
+        contact) or ``cdt`` (constant torque), with the materials'
+        ``rolling_friction``; see :mod:`grainsim.physics.rolling`.  It acts
+        only where ``rolling_friction > 0``: with every ``rolling_friction``
+        0 (the default) the simulation is bit for bit the one without it.
+        Default ``"epsd2"``.
     grid : {"center", "overlap", "hierarchical", "auto", "brute"}
         Contact finder (:func:`grainsim.find_contacts`); results are identical.
     cell_size : float, optional
@@ -342,7 +357,8 @@ class Simulation:
                  angular_velocities: Any = None, box: Any = None,
                  walls: Sequence[str] = FACES, material: Material | Sequence[Material],
                  types: Any = None, frozen: Any = None, wall_material: Material | None = None,
-                 model: str = "hertz", grid: str = "center", cell_size: float | None = None,
+                 model: str = "hertz", rolling_model: str = "epsd2", grid: str = "center",
+                 cell_size: float | None = None,
                  skin: float | None = None, dt: float | None = None,
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
@@ -352,7 +368,8 @@ class Simulation:
         self._construct(positions, radii, velocities=velocities,
                         angular_velocities=angular_velocities, box=box, walls=walls,
                         material=material, types=types, frozen=frozen,
-                        wall_material=wall_material, model=model, grid=grid,
+                        wall_material=wall_material, model=model,
+                        rolling_model=rolling_model, grid=grid,
                         cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
                         max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
                         outlets=outlets, insertions=insertions)
@@ -361,8 +378,9 @@ class Simulation:
             self._run_insertion(insertion)
 
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
-                   material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
-                   gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
+                   material, types, frozen, wall_material, model, rolling_model, grid,
+                   cell_size, skin, dt, gravity, max_overlap, reorder_every, threads, outlets,
+                   insertions) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -382,12 +400,16 @@ class Simulation:
                              f"{type(wall_material).__name__}")
         type_of = self._types_of(types, n, len(materials))
         frozen_of = self._frozen_of(frozen, n, v, w)
-        if model == "linear":
-            for k, mat in enumerate(materials + ([wall_material] if wall_material else [])):
-                if mat.normal_stiffness is None or mat.tangential_stiffness is None:
-                    raise ValueError(f"model='linear' needs normal_stiffness and "
-                                     f"tangential_stiffness on every material; material {k} "
-                                     f"lacks them")
+        needed = {"linear": ("normal_stiffness", "tangential_stiffness"),
+                  "hooke": ("normal_stiffness", "normal_damping")}.get(model, ())
+        for k, mat in enumerate(materials + ([wall_material] if wall_material else [])):
+            lacking = [name for name in needed if getattr(mat, name) is None]
+            if lacking:
+                which = f"material {k}" if k < len(materials) else "wall_material"
+                raise ValueError(f"model={model!r} needs {' and '.join(needed)} on every "
+                                 f"material; {which} lacks {' and '.join(lacking)}")
+        tables = pair_tables(materials, wall_material)
+        roll_code = rolling_code(rolling_model, tables.rolling_friction)
 
         if box is None:
             if n == 0:
@@ -441,9 +463,13 @@ class Simulation:
         self.reorder_every = int(reorder_every)
         self.materials = tuple(materials)
         self.wall_material = wall_material
-        self.tables = pair_tables(materials, wall_material)
+        self.tables = tables
         self._props = self.tables.packed()
         self._model_code = MODELS[model]
+        self.rolling_model = rolling_model
+        self._rolling_code = roll_code
+        # History per contact: tangential spring, then the rolling model's components.
+        self._width = 3 + ROLLING_HISTORY[roll_code]
         self._wall_axis = self.box.wall_axis
         self._wall_upper = self.box.wall_upper
         self._open = self.box.open_faces
@@ -465,15 +491,15 @@ class Simulation:
         self._active = np.ones(n, np.bool_)
         # Wall springs, sparse per particle: _wall_flag[i] False means all zero
         # (and _wall_buf[i] unused); see grainsim.physics.walls.wall_forces_sparse.
-        self._wall_buf = np.zeros((n, nw, 3))
+        self._wall_buf = np.zeros((n, nw, self._width))
         self._wall_flag = np.zeros(n, np.bool_)
-        self._spare = _StepBuffers.empty(n, nw)
+        self._spare = _StepBuffers.empty(n, nw, self._width)
         # Walls' total force, torque, overlap per particle (rows valid where flagged).
         self._wall_force = np.empty((n, 3))
         self._wall_torque = np.empty((n, 3))
         self._wall_ratio = np.empty(n)
         self._pairs: PairList | None = None
-        self._history_buffers = [np.empty((0, 3)), np.empty((0, 3))]
+        self._history_buffers = [np.empty((0, self._width)), np.empty((0, self._width))]
         self._history_current = 0
         self._writers: list[WriterEntry] = []
         self._ready = False
@@ -622,7 +648,8 @@ class Simulation:
         """
         return {"box": (self.box.lo.tolist(), self.box.hi.tolist()),
                 "walls": tuple(self.box.walls), "material": list(self.materials),
-                "wall_material": self.wall_material, "model": self.model, "grid": self.grid,
+                "wall_material": self.wall_material, "model": self.model,
+                "rolling_model": self.rolling_model, "grid": self.grid,
                 "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
                 "reorder_every": self.reorder_every,
@@ -646,6 +673,10 @@ class Simulation:
         - ``pairs`` (M, 2) int64 and ``pair_springs`` (M, 3) float64 (m): the
           candidate pair list (stable ids ``i < j``, rows sorted), touching or
           not, with their tangential springs;
+        - ``wall_rolling`` (N, W, H) and ``pair_rolling`` (M, H) float64: the
+          rolling model's history (EPSD2: ``H = 3``, the last rolling torque in
+          N m; ``H = 0`` without rolling history, and then a state may lack
+          these two keys);
         - ``verlet_reference`` (N, 3) float64 (m): positions at the last pair-list
           build (the next rebuild happens exactly when it would have);
         - ``internal_order`` (N,) int64: the stable id held in each internal row
@@ -686,8 +717,11 @@ class Simulation:
             "positions": self.positions, "velocities": self.velocities,
             "angular_velocities": self.angular_velocities, "forces": self.forces,
             "torques": self.torques, "wall_springs": self.wall_history,
+            "wall_rolling": np.ascontiguousarray(
+                self._stable(self._dense_wall_springs())[:, :, 3:]),
             "pairs": np.ascontiguousarray(pairs, dtype=np.int64),
-            "pair_springs": np.ascontiguousarray(pl.history[order]),
+            "pair_springs": np.ascontiguousarray(pl.history[order][:, :3]),
+            "pair_rolling": np.ascontiguousarray(pl.history[order][:, 3:]),
             "verlet_reference": self._stable(pl.reference),
             "internal_order": self._ids.copy(),
             "removed_step": self._stable(self._removed_step),
@@ -750,21 +784,22 @@ class Simulation:
             insertion.inserted_mass = float(arrays["insertion_masses"][k])
             insertion.missed = int(arrays["insertion_missed"][k])
             insertion.batches = int(arrays["insertion_batches"][k])
-        springs = np.ascontiguousarray(arrays["wall_springs"][order])
+        springs = np.ascontiguousarray(np.concatenate(
+            [arrays["wall_springs"], arrays["wall_rolling"]], axis=2)[order])
         self._wall_buf = springs
         self._wall_flag = np.ascontiguousarray(springs.reshape(n, -1).any(axis=1))
         # The pair list, in internal indices, with its springs matched by stable key.
         stable_pairs = arrays["pairs"]
         reference = np.ascontiguousarray(arrays["verlet_reference"][order])
         pl = build_pair_list(index[stable_pairs], np.arange(n, dtype=np.int64), self._ids,
-                             reference)
+                             reference, self._width)
         if len(pl):
             key = self._ids[pl.first] * n + pl.key_second
             saved_key = stable_pairs[:, 0] * n + stable_pairs[:, 1]
-            pl.history = np.ascontiguousarray(
-                arrays["pair_springs"][np.searchsorted(saved_key, key)])
+            saved = np.concatenate([arrays["pair_springs"], arrays["pair_rolling"]], axis=1)
+            pl.history = np.ascontiguousarray(saved[np.searchsorted(saved_key, key)])
         self._pairs = pl
-        self._history_buffers = [pl.history, np.empty((0, 3))]
+        self._history_buffers = [pl.history, np.empty((0, self._width))]
         self._history_current = 0
         self._ready = True
         self._state_changed()
@@ -828,7 +863,9 @@ class Simulation:
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
                              f"{type(state).__name__}")
-        missing = [k for k in STATE_KEYS if k not in state]
+        rolling = self._width - 3
+        missing = [k for k in STATE_KEYS if k not in state
+                   and not (rolling == 0 and k in _ROLLING_KEYS)]
         if missing:
             raise ValueError(f"state lacks the key {missing[0]!r}")
         unknown = sorted(set(state) - set(STATE_KEYS))
@@ -849,9 +886,12 @@ class Simulation:
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
         sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets),
-                 "J": len(self._insertions)}
+                 "J": len(self._insertions), "H": rolling}
         arrays: dict[str, np.ndarray] = {}
         for key, (kind, shape) in _STATE_ARRAYS.items():
+            if key not in state:  # a rolling key of a state without rolling history (H = 0)
+                arrays[key] = np.zeros(tuple(sizes.get(d, d) for d in shape))
+                continue
             value = state[key]
             if not isinstance(value, np.ndarray):
                 raise ValueError(f"state[{key!r}] must be a NumPy array, got "
@@ -986,13 +1026,13 @@ class Simulation:
         return int(np.count_nonzero(self._active))
 
     def _dense_wall_springs(self) -> np.ndarray:
-        """Wall springs as a dense (N, W, 3) array, internal order (a copy)."""
+        """Wall history as a dense (N, W, 3 + H) array, internal order (a copy)."""
         return np.where(self._wall_flag[:, None, None], self._wall_buf, 0.0)
 
     @property
     def wall_history(self) -> np.ndarray:
         """Tangential springs of particle–wall contacts (m), shape (N, W, 3), input order."""
-        return self._stable(self._dense_wall_springs())
+        return np.ascontiguousarray(self._stable(self._dense_wall_springs())[:, :, :3])
 
     # ---- observables ------------------------------------------------------------------
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -1015,7 +1055,7 @@ class Simulation:
         a, b = pl.first[order], pl.second[order]
         touch = touching(self._x, self._radii, a, b) & self._active[a] & self._active[b]
         pairs = np.stack([self._ids[a[touch]], pl.key_second[order][touch]], axis=1)
-        return pairs, pl.history[order][touch]
+        return pairs, pl.history[order][touch][:, :3]
 
     def contact_forces(self) -> ContactForces:
         """Forces, overlaps, contact points and branch vectors of every touching pair.
@@ -1057,7 +1097,7 @@ class Simulation:
         order = pl.stable_order(self._ids)
         pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
                     self._radii, self._mass, self._types, self._active, self._props, self.dt,
-                    False, pl.history, np.empty((m, 3)), result)
+                    False, pl.history, np.empty((m, self._width)), result, self._rolling_code)
         return order, result
 
     def _wall_contacts(self) -> tuple[np.ndarray, np.ndarray]:
@@ -1070,7 +1110,7 @@ class Simulation:
         forces = np.zeros((walls, n, 3))
         touch = np.zeros((walls, n), np.bool_)
         torque = np.empty((n, 3))
-        scratch = np.empty((n, 1, 3))
+        scratch = np.empty((n, 1, self._width))
         touched = np.empty(n, np.bool_)
         springs = self._dense_wall_springs()
         for w in range(walls):
@@ -1082,7 +1122,7 @@ class Simulation:
                                np.ascontiguousarray(self._wall_axis[w:w + 1]),
                                np.ascontiguousarray(self._wall_upper[w:w + 1]), self._props,
                                self.dt, False, np.any(history != 0.0, axis=(1, 2)), history,
-                               touched, scratch, force, torque, ratio)
+                               touched, scratch, force, torque, ratio, self._rolling_code)
             forces[w] = force
             touch[w] = ratio >= 0.0
         return forces, touch
@@ -1561,7 +1601,7 @@ class Simulation:
         t1 = time.perf_counter()
         timings["grid_build"] += build
         timings["pair_search"] += (t1 - t0) - build
-        pl = build_pair_list(local_pairs, local, ids, positions.copy())
+        pl = build_pair_list(local_pairs, local, ids, positions.copy(), self._width)
         if old is not None and len(pl) and len(old):
             # The old list is in the internal order of before this step (self._ids).
             carry_history(old.start, old.key_second, old.history, self._internal_index(),
@@ -1573,7 +1613,7 @@ class Simulation:
         """The history buffer not holding the committed history, at least ``m`` rows."""
         spare = 1 - self._history_current
         if self._history_buffers[spare].shape[0] < m:
-            self._history_buffers[spare] = np.empty((max(m + m // 4, 64), 3))
+            self._history_buffers[spare] = np.empty((max(m + m // 4, 64), self._width))
         return self._history_buffers[spare][:m]
 
     def _commit_history(self, pairs: PairList, history_out: np.ndarray) -> None:
@@ -1594,12 +1634,12 @@ class Simulation:
                            types, active, self.box.lo, self.box.hi, self._wall_axis,
                            self._wall_upper, self._props, self.dt, update, wall_flag_in,
                            wall_in, wall_flag_out, wall_out, self._wall_force,
-                           self._wall_torque, self._wall_ratio)
+                           self._wall_torque, self._wall_ratio, self._rolling_code)
         t1 = time.perf_counter()
         result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, masses, types, active, self._props, self.dt, update,
-                    pairs.history, history_out, result)
+                    pairs.history, history_out, result, self._rolling_code)
         bad = gather_kick(pairs.neighbor_start, pairs.neighbor_entry, result, positions,
                           velocities, omegas, masses, inv_mass, inv_inertia, active, ids,
                           wall_flag_out, self._wall_force, self._wall_torque,

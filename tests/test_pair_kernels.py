@@ -44,9 +44,11 @@ def _reference(first, second, positions, velocities, omegas, radii, masses, type
     out = np.empty((m, PAIR_COLUMNS))
     springs = np.empty((m, 3))
     for p in range(m):
-        touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
+        (touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio,
+         _, _, _) = pair_contact(
             HERTZ, first[p], second[p], positions, velocities, omegas, radii, masses, types,
-            active, props, dt, True, history[p, 0], history[p, 1], history[p, 2])
+            active, props, dt, True, history[p, 0], history[p, 1], history[p, 2],
+            0, 0.0, 0.0, 0.0)
         springs[p, 0] = s1
         springs[p, 1] = s2
         springs[p, 2] = s3

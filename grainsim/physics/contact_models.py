@@ -1,6 +1,6 @@
-"""Contact force laws: Hertz–Mindlin (LIGGGHTS 3.8) and linear spring–dashpot.
+"""Contact force laws: Hertz–Mindlin (LIGGGHTS 3.8), linear and LAMMPS' hooke spring–dashpots.
 
-Both models share one routine, :func:`contact_force`, used for particle–particle
+All models share one routine, :func:`contact_force`, used for particle–particle
 pairs (:func:`pair_forces`) and particle–wall contacts
 (:mod:`grainsim.physics.walls`).  Notation: ``delta`` overlap (m), ``en`` unit
 normal pointing from body j (or the wall) to body i, ``vn = (v_i - v_j) . en``
@@ -31,8 +31,8 @@ ratio ``-beta`` of the restitution ``e`` (exact for a linear oscillator)::
     gamman = -2 beta sqrt(kn m*),  gammat = -2 beta sqrt(kt m*)
     Fn = kn delta - gamman vn
 
-Tangential history and Coulomb limit (both models)
---------------------------------------------------
+Tangential history and Coulomb limit (Hertz and linear)
+-------------------------------------------------------
 From ``src/tangential_model_history.h`` (updated only when the step updates
 history; the setup force evaluation does not, like LIGGGHTS' ``shearupdate``)::
 
@@ -47,6 +47,37 @@ Kinematics and torques from ``src/surface_model_default.h``: contact radii
 ``cr_i = r_i - delta / 2``, ``vtr = vt - (cr_i w_i + cr_j w_j) x en``, torque
 on i ``-cr_i (en x Ft)``, on j ``-cr_j (en x Ft)``.  When the surfaces stop
 touching the history is zeroed (``surfacesClose``).
+
+Hooke, LAMMPS ``pair_style gran/hooke/history``
+-----------------------------------------------
+From LAMMPS ``src/GRANULAR/pair_gran_hooke_history.cpp`` (``compute``) and
+``fix_wall_gran.cpp`` (``hooke_history``; a wall is a body of infinite mass,
+``m* = m_i``).  ``kn``, ``kt`` (N/m) and ``gamma_n``, ``gamma_t`` (1/s, per
+unit effective mass) are LAMMPS' ``Kn Kt gamma_n gamma_t`` (defaults
+``Kt = 2/7 Kn``, ``gamma_t = gamma_n / 2``, see :class:`grainsim.Material`)::
+
+    Fn = kn delta - m* gamma_n vn                        (not clipped)
+    s += vtr dt                                          (history update only)
+    shrmag = |s|                                         (before the projection)
+    s -= (s . en) en                                     (history update only)
+    Ft = -(kt s + m* gamma_t vtr)                        (damping always)
+    if |Ft| > mu |Fn|:
+        if shrmag != 0:
+            s = (mu |Fn| / |Ft|) (s + m* gamma_t vtr / kt) - m* gamma_t vtr / kt
+            Ft *= mu |Fn| / |Ft|
+        else:
+            Ft = 0
+
+Where it differs from the linear model above: damping rates are given per
+unit effective mass (``m* gamma``) instead of from a restitution; the
+tangential dashpot acts while sliding too, and the spring is rescaled so
+that spring plus dashpot sit on the Coulomb limit; and the kinematics use the
+full radii (LAMMPS): ``vtr = vt - (r_i w_i + r_j w_j) x en``, torques
+``-r_i (en x Ft)`` and ``-r_j (en x Ft)`` (walls: ``r``).  LAMMPS' ``fix
+freeze`` rule for ``m*`` (a frozen partner's mass ignored) is not applied:
+``m*`` is always ``m_i m_j / (m_i + m_j)``.
+
+Rolling resistance (any model) is :mod:`grainsim.physics.rolling`.
 """
 
 from __future__ import annotations
@@ -54,17 +85,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["HERTZ", "LINEAR", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
+from .rolling import ROLL_EPSD2, rolling_torque
+
+__all__ = ["HERTZ", "LINEAR", "HOOKE", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
            "pair_contact", "pair_forces", "touching_first",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.
 HERTZ = 0
 LINEAR = 1
-MODELS = {"hertz": HERTZ, "linear": LINEAR}
+HOOKE = 2
+MODELS = {"hertz": HERTZ, "linear": LINEAR, "hooke": HOOKE}
 
 # Rows of the packed property tables (see PairTables.packed).
-_YEFF, _GEFF, _BETA, _MU, _KN, _KT = 0, 1, 2, 3, 4, 5
+_YEFF, _GEFF, _BETA, _MU, _KN, _KT, _GAMMAN, _GAMMAT, _MUR = 0, 1, 2, 3, 4, 5, 6, 7, 8
 _SQRT_FIVE_SIXTHS = 0.91287092917527685576161630466800355658790782499663875
 
 
@@ -76,7 +110,7 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
     Parameters
     ----------
     model : int
-        :data:`HERTZ` or :data:`LINEAR`.
+        :data:`HERTZ`, :data:`LINEAR` or :data:`HOOKE`.
     delta : float
         Overlap (m), >= 0.
     enx, eny, enz : float
@@ -89,7 +123,7 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
         Tangential spring vector from the previous step (m).
     reff, meff : float
         Effective radius (m) and mass (kg).
-    props : (6, T + 1, T) float64 array
+    props : (9, T + 1, T) float64 array
         Packed property tables; ``props[:, row, col]`` are this contact's.
     dt : float
         Time step (s).
@@ -98,10 +132,14 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
 
     Returns
     -------
-    fn, ft1, ft2, ft3, s1, s2, s3 : float
+    fn, ft1, ft2, ft3, s1, s2, s3, kn, kt : float
         Signed normal force (N, positive = repulsive), tangential force on i
-        (N) and the updated history (m).
+        (N), the updated history (m), and the normal and tangential
+        stiffnesses at this overlap (N/m; rolling resistance uses them).
     """
+    if model == HOOKE:
+        return _hooke_force(delta, enx, eny, enz, vn, vtr1, vtr2, vtr3, s1, s2, s3, meff,
+                            props, row, col, dt, update)
     beta = props[_BETA, row, col]
     if model == HERTZ:
         sqrtval = np.sqrt(reff * delta)
@@ -149,17 +187,63 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
         ft1 -= gammat * vtr1
         ft2 -= gammat * vtr2
         ft3 -= gammat * vtr3
-    return fn, ft1, ft2, ft3, s1, s2, s3
+    return fn, ft1, ft2, ft3, s1, s2, s3, kn, kt
+
+
+@njit(cache=True, inline="always")
+def _hooke_force(delta, enx, eny, enz, vn, vtr1, vtr2, vtr3, s1, s2, s3, meff, props, row,
+                 col, dt, update):
+    """:func:`contact_force` of the hooke model (LAMMPS ``gran/hooke/history``, see module)."""
+    kn = props[_KN, row, col]
+    kt = props[_KT, row, col]
+    damp_n = meff * props[_GAMMAN, row, col]
+    damp_t = meff * props[_GAMMAT, row, col]
+    fn = kn * delta - damp_n * vn
+    if update:
+        s1 += vtr1 * dt
+        s2 += vtr2 * dt
+        s3 += vtr3 * dt
+    shrmag = np.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
+    if update:
+        rsht = s1 * enx + s2 * eny + s3 * enz
+        s1 -= rsht * enx
+        s2 -= rsht * eny
+        s3 -= rsht * enz
+    ft1 = -(kt * s1 + damp_t * vtr1)
+    ft2 = -(kt * s2 + damp_t * vtr2)
+    ft3 = -(kt * s3 + damp_t * vtr3)
+    fs = np.sqrt(ft1 * ft1 + ft2 * ft2 + ft3 * ft3)
+    limit = props[_MU, row, col] * abs(fn)
+    if fs > limit:
+        if shrmag != 0.0:
+            ratio = limit / fs
+            # LAMMPS: spring plus dashpot rescaled onto the Coulomb limit.
+            d1 = damp_t * vtr1 / kt
+            d2 = damp_t * vtr2 / kt
+            d3 = damp_t * vtr3 / kt
+            s1 = ratio * (s1 + d1) - d1
+            s2 = ratio * (s2 + d2) - d2
+            s3 = ratio * (s3 + d3) - d3
+            ft1 *= ratio
+            ft2 *= ratio
+            ft3 *= ratio
+        else:
+            ft1 = 0.0
+            ft2 = 0.0
+            ft3 = 0.0
+    return fn, ft1, ft2, ft3, s1, s2, s3, kn, kt
 
 
 @njit(cache=True, inline="always")
 def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, types, active,
-                 props, dt, update, h1, h2, h3):
+                 props, dt, update, h1, h2, h3, rolling, m1, m2, m3):
     """Force, torques and new history of the candidate pair ``(i, j)``, canonical orientation.
 
     ``i`` is the body with the smaller stable id.  Every kernel that needs a
     pair's force calls this with the pair in that orientation, so both bodies
-    of a pair see the same bits.
+    of a pair see the same bits.  ``h1..h3`` is the tangential spring,
+    ``rolling`` the rolling model code and ``m1..m3`` its history
+    (:mod:`grainsim.physics.rolling`).
 
     Returns
     -------
@@ -172,6 +256,8 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
         New tangential spring (0 if not touching).
     ratio : float
         ``delta / min(r_i, r_j)``, -1 if not touching.
+    m1, m2, m3 : float
+        New rolling history (0 if not touching).
     """
     dx = positions[i, 0] - positions[j, 0]
     dy = positions[i, 1] - positions[j, 1]
@@ -180,7 +266,8 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     radsum = radii[i] + radii[j]
     # Same test, same rounding as the contact finders: pairs touch iff rsq < radsum^2.
     if not (active[i] and active[j] and rsq < radsum * radsum):
-        return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0)
+        return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0,
+                0.0, 0.0, 0.0)
     r = np.sqrt(rsq)
     rinv = 1.0 / r
     enx = dx * rinv
@@ -194,8 +281,12 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     vt1 = vr1 - vn * enx
     vt2 = vr2 - vn * eny
     vt3 = vr3 - vn * enz
-    cri = radii[i] - 0.5 * deltan
-    crj = radii[j] - 0.5 * deltan
+    if model == HOOKE:  # LAMMPS: full radii
+        cri = radii[i]
+        crj = radii[j]
+    else:  # LIGGGHTS: contact radii
+        cri = radii[i] - 0.5 * deltan
+        crj = radii[j] - 0.5 * deltan
     wr1 = (cri * omegas[i, 0] + crj * omegas[j, 0]) * rinv
     wr2 = (cri * omegas[i, 1] + crj * omegas[j, 1]) * rinv
     wr3 = (cri * omegas[i, 2] + crj * omegas[j, 2]) * rinv
@@ -204,15 +295,33 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     vtr3 = vt3 - (dy * wr1 - dx * wr2)
     reff = radii[i] * radii[j] / radsum
     meff = masses[i] * masses[j] / (masses[i] + masses[j])
-    fn, ft1, ft2, ft3, s1, s2, s3 = contact_force(
+    fn, ft1, ft2, ft3, s1, s2, s3, kn, kt = contact_force(
         model, deltan, enx, eny, enz, vn, vtr1, vtr2, vtr3, h1, h2, h3,
         reff, meff, props, types[i], types[j], dt, update)
     tor1 = eny * ft3 - enz * ft2
     tor2 = enz * ft1 - enx * ft3
     tor3 = enx * ft2 - eny * ft1
+    ta1 = -cri * tor1
+    ta2 = -cri * tor2
+    ta3 = -cri * tor3
+    tb1 = -crj * tor1
+    tb2 = -crj * tor2
+    tb3 = -crj * tor3
+    if rolling:
+        # Relative spin w_i - w_j (src/rolling_model_epsd2.h); -M on i, +M on j.
+        r1, r2, r3, m1, m2, m3 = rolling_torque(
+            rolling, omegas[i, 0] - omegas[j, 0], omegas[i, 1] - omegas[j, 1],
+            omegas[i, 2] - omegas[j, 2], enx, eny, enz, fn, kn, kt, deltan, reff,
+            props[_MUR, types[i], types[j]], dt, update, m1, m2, m3)
+        ta1 -= r1
+        ta2 -= r2
+        ta3 -= r3
+        tb1 += r1
+        tb2 += r2
+        tb3 += r3
     return (True, fn * enx + ft1, fn * eny + ft2, fn * enz + ft3,
-            -cri * tor1, -cri * tor2, -cri * tor3, -crj * tor1, -crj * tor2, -crj * tor3,
-            s1, s2, s3, deltan / min(radii[i], radii[j]))
+            ta1, ta2, ta3, tb1, tb2, tb3,
+            s1, s2, s3, deltan / min(radii[i], radii[j]), m1, m2, m3)
 
 
 #: Columns of the per-pair result rows written by :func:`pair_forces`.  The
@@ -267,13 +376,14 @@ def touching_first(first, second, positions, radii, order):
 
 @njit(cache=True, parallel=True)
 def pair_forces(model, order, first, second, positions, velocities, omegas, radii, masses,
-                types, active, props, dt, update, history_in, history_out, result):
+                types, active, props, dt, update, history_in, history_out, result,
+                rolling=0):
     """Forces of every candidate pair, one pair per iteration (no shared writes).
 
     Parameters
     ----------
     model : int
-        :data:`HERTZ` or :data:`LINEAR`.
+        :data:`HERTZ`, :data:`LINEAR` or :data:`HOOKE`.
     order : (M,) int64
         The order to visit the pairs in, a permutation (see
         :func:`touching_first`); it changes nothing but the speed.
@@ -284,13 +394,15 @@ def pair_forces(model, order, first, second, positions, velocities, omegas, radi
     radii, masses : (N,) float64
     types : (N,) int64
     active : (N,) bool
-    props : (6, T + 1, T) float64
+    props : (9, T + 1, T) float64
         Packed property tables.
     dt : float
     update : bool
         Advance the history (False for the setup evaluation).
-    history_in, history_out : (M, 3) float64
-        Tangential springs before and after this step.
+    history_in, history_out : (M, 3 + H) float64
+        History before and after this step: tangential springs (m), then the
+        ``H`` rolling components (:data:`~grainsim.physics.rolling.ROLLING_HISTORY`
+        of ``rolling``: 3 for EPSD2, the previous rolling torque in N m).
     result : (M, PAIR_COLUMNS) float64, out
         Per pair: the force on ``first`` (N) and its torque (N m), the force on
         ``second`` (the exact negation) and its torque, and the overlap
@@ -304,15 +416,31 @@ def pair_forces(model, order, first, second, positions, velocities, omegas, radi
         row is only written when its ratio is not already -1: ``result`` must
         start as :func:`empty_pair_result` rows (a pair that keeps not
         touching then costs no writes).
+    rolling : int
+        Rolling model code (:mod:`grainsim.physics.rolling`); 0: none.
     """
+    stored = rolling == ROLL_EPSD2
     for q in prange(order.shape[0]):
         p = order[q]
-        touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio = pair_contact(
+        m1 = 0.0
+        m2 = 0.0
+        m3 = 0.0
+        if stored:
+            m1 = history_in[p, 3]
+            m2 = history_in[p, 4]
+            m3 = history_in[p, 5]
+        (touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio,
+         m1, m2, m3) = pair_contact(
             model, first[p], second[p], positions, velocities, omegas, radii, masses, types,
-            active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2])
+            active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2],
+            rolling, m1, m2, m3)
         history_out[p, 0] = s1
         history_out[p, 1] = s2
         history_out[p, 2] = s3
+        if stored:
+            history_out[p, 3] = m1
+            history_out[p, 4] = m2
+            history_out[p, 5] = m3
         if not touch:
             if result[p, PAIR_RATIO] != -1.0:
                 for c in range(PAIR_RATIO):
@@ -340,7 +468,8 @@ def spring_energy(model, delta, reff, props, row, col, s1, s2, s3):
 
     Hertz: ``8/15 Y* sqrt(R*) delta^(5/2)`` (the integral of
     ``4/3 Y* sqrt(R*) delta^(3/2)``) plus ``kt |s|^2 / 2`` with ``kt`` at the
-    current overlap; linear: ``kn delta^2 / 2 + kt |s|^2 / 2``.
+    current overlap; linear and hooke: ``kn delta^2 / 2 + kt |s|^2 / 2``.
+    The rolling spring's energy is not included.
     """
     s2sum = s1 * s1 + s2 * s2 + s3 * s3
     if model == HERTZ:

@@ -9,7 +9,9 @@ the second body's stable id: particles that are close in memory (the engine
 reorders them by grid cell) have their pairs close in memory too, which is
 what the force kernels need; no arithmetic depends on that order.
 
-Tangential history lives in a (M, 3) array aligned with the list.  When the
+History lives in a (M, 3 + H) array aligned with the list: the tangential
+spring, then ``H`` components of the rolling model
+(:data:`grainsim.physics.rolling.ROLLING_HISTORY`; 0 without one).  When the
 list is rebuilt, :func:`carry_history` copies each pair's history from the old
 list by a merge join on the stable keys (through the two lists' internal
 orders); pairs new to the list start at zero.  The force kernels zero the
@@ -127,15 +129,16 @@ def carry_history(old_start, old_key_second, old_history, old_index_of_id, new_s
         Offsets of each first body's run (by internal index) in the old and new lists.
     old_key_second, new_key_second : (M_old,), (M_new,) int64
         Stable id of each pair's second body, ascending within each run.
-    old_history : (M_old, 3) float64
+    old_history : (M_old, 3 + H) float64
     old_index_of_id : (N,) int64
         Internal index, in the old list's order, of every stable id.
     new_ids : (N,) int64
         Stable id of every internal particle in the new list's order.
-    new_history : (M_new, 3) float64, out
+    new_history : (M_new, 3 + H) float64, out
         History of the pairs in both lists; zero for pairs new to the list.
     """
     n = new_start.shape[0] - 1
+    width = new_history.shape[1]
     for i in prange(n):
         old = old_index_of_id[new_ids[i]]
         a = old_start[old]
@@ -145,13 +148,11 @@ def carry_history(old_start, old_key_second, old_history, old_index_of_id, new_s
             while a < a_end and old_key_second[a] < key:
                 a += 1
             if a < a_end and old_key_second[a] == key:
-                new_history[k, 0] = old_history[a, 0]
-                new_history[k, 1] = old_history[a, 1]
-                new_history[k, 2] = old_history[a, 2]
+                for c in range(width):
+                    new_history[k, c] = old_history[a, c]
             else:
-                new_history[k, 0] = 0.0
-                new_history[k, 1] = 0.0
-                new_history[k, 2] = 0.0
+                for c in range(width):
+                    new_history[k, c] = 0.0
 
 
 @dataclass
@@ -172,8 +173,8 @@ class PairList:
     neighbor_entry : (2M,) int64
         Per internal particle, its pairs in increasing partner id (``~p`` when
         it is the pair's second body).
-    history : (M, 3) float64
-        Tangential springs (m).
+    history : (M, 3 + H) float64
+        Tangential springs (m), then the rolling model's ``H`` components.
     reference : (N, 3) float64
         Internal-order positions when the list was built (Verlet-skin test).
     pair_result, visit_order : ndarray or None
@@ -227,7 +228,7 @@ class PairList:
 
 
 def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids: np.ndarray,
-                    reference: np.ndarray) -> PairList:
+                    reference: np.ndarray, width: int = 3) -> PairList:
     """Orient candidate pairs by stable id, sort them and index them for the gather kernel.
 
     Parameters
@@ -240,6 +241,9 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
         Stable id of each internal particle (a permutation of ``0..N-1``).
     reference : (N, 3) float64
         Positions at build time (kept, not copied).
+    width : int
+        History components per pair: 3 (tangential spring) plus the rolling
+        model's.
 
     Returns
     -------
@@ -265,4 +269,4 @@ def build_pair_list(local_pairs: np.ndarray, local_to_internal: np.ndarray, ids:
     neighbor_entry = np.empty(2 * m, np.int64)
     _neighbor_csr(out_first, out_second, ids, n, neighbor_start, neighbor_entry)
     return PairList(out_first, out_second, out_key_second, start, neighbor_start,
-                    neighbor_entry, np.zeros((m, 3), np.float64), reference)
+                    neighbor_entry, np.zeros((m, width), np.float64), reference)

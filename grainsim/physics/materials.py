@@ -1,8 +1,8 @@
 """Materials and the mixing rules that turn them into per-pair contact properties.
 
 A :class:`Material` holds what a user measures: density, Young's modulus,
-Poisson ratio, restitution and friction coefficients (and, for the linear
-model, contact stiffnesses).  :func:`pair_tables` turns one material per
+Poisson ratio, restitution, sliding and rolling friction coefficients (and,
+for the linear and hooke models, contact stiffnesses and damping rates).  :func:`pair_tables` turns one material per
 particle type into the per-type-pair tables the kernels read.
 
 Mixing rules (LIGGGHTS 3.8 is the reference; ``src/global_properties.cpp``)
@@ -33,6 +33,18 @@ Mixing rules (LIGGGHTS 3.8 is the reference; ``src/global_properties.cpp``)
 
       k_ij = 2 k_i k_j / (k_i + k_j)            (= k when k_i = k_j)
 
+- Rolling friction ``mu_r`` is a per-type-pair matrix in LIGGGHTS too
+  (``coefficientRollingFriction``, ``peratomtypepair``;
+  ``createCoeffRollFrict`` in ``src/global_properties.cpp``); grainsim fills
+  it like ``mu``: ``mu_r,ij = (mu_r,i + mu_r,j) / 2``.
+- Hooke model (LAMMPS ``gran/hooke/history``, whose ``kn kt gamma_n
+  gamma_t`` are global): stiffnesses in series as for the linear model, with
+  a material's ``tangential_stiffness`` defaulting to ``2/7 normal_stiffness``
+  (LAMMPS' ``Kt = NULL``), so the mixed ``kt`` is ``2/7`` of the mixed ``kn``;
+  damping rates (per unit effective mass, 1/s) as arithmetic means, with
+  ``tangential_damping`` defaulting to ``normal_damping / 2`` (LAMMPS'
+  ``gamma_t = NULL``).  One material gives exactly LAMMPS' global values.
+
 A plane wall is a body of the wall material with infinite radius and mass: the
 same formulas with ``R* = R_i`` and ``m* = m_i`` (``src/fix_wall_gran.cpp``,
 ``granular_wall.h``: ``sidata.meff = mass``, ``reff = radi``).
@@ -60,6 +72,16 @@ def _positive_finite(name: str, value: float) -> float:
     return value
 
 
+def _non_negative_finite(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class Material:
     """A particle (or wall) material.
@@ -78,14 +100,27 @@ class Material:
     friction : float
         Coulomb friction coefficient mu, >= 0.
     normal_stiffness, tangential_stiffness : float, optional
-        Contact stiffnesses kn, kt (N/m) of the linear model, > 0.  Default:
-        ``None``; required when ``model="linear"``.
+        Contact stiffnesses kn, kt (N/m) of the linear and hooke models, > 0.
+        Default: ``None``; both required when ``model="linear"``;
+        ``normal_stiffness`` required when ``model="hooke"``, whose
+        ``tangential_stiffness`` defaults to ``2/7 normal_stiffness``.
+    normal_damping, tangential_damping : float, optional
+        Damping rates gamma_n, gamma_t (1/s, per unit effective mass: the
+        dashpot force is ``m* gamma v``) of the hooke model, >= 0.  Default:
+        ``None``; ``normal_damping`` required when ``model="hooke"``;
+        ``tangential_damping`` defaults to ``normal_damping / 2`` (0 is
+        LAMMPS' ``dampflag = 0``).  ``restitution`` is not used by that model.
+    rolling_friction : float
+        Rolling friction coefficient mu_r (dimensionless), >= 0: the rolling
+        torque is capped at ``mu_r R* |Fn|`` (see
+        :mod:`grainsim.physics.rolling`).  Default 0: no rolling resistance.
 
     Raises
     ------
     ValueError
         Naming the bad value (non-positive density, E or stiffness, nu outside
-        (-1, 0.5), e outside (0, 1], mu < 0, or anything not finite).
+        (-1, 0.5), e outside (0, 1], mu, mu_r or a damping rate < 0, or
+        anything not finite).
     """
 
     density: float
@@ -95,6 +130,9 @@ class Material:
     friction: float
     normal_stiffness: float | None = None
     tangential_stiffness: float | None = None
+    normal_damping: float | None = None
+    tangential_damping: float | None = None
+    rolling_friction: float = 0.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -116,6 +154,30 @@ class Material:
             value = getattr(self, name)
             if value is not None:
                 set_(self, name, _positive_finite(name, value))
+        for name in ("normal_damping", "tangential_damping", "rolling_friction"):
+            value = getattr(self, name)
+            if value is not None:
+                set_(self, name, _non_negative_finite(name, value))
+        if self.rolling_friction is None:
+            raise ValueError("rolling_friction must be a number >= 0, got None")
+
+    @property
+    def hooke_tangential_stiffness(self) -> float | None:
+        """kt of the hooke model (N/m): ``tangential_stiffness``, else ``2/7 normal_stiffness``."""
+        if self.tangential_stiffness is not None:
+            return self.tangential_stiffness
+        if self.normal_stiffness is None:
+            return None
+        return self.normal_stiffness * 2.0 / 7.0
+
+    @property
+    def hooke_tangential_damping(self) -> float | None:
+        """gamma_t of the hooke model (1/s): ``tangential_damping``, else ``normal_damping / 2``."""
+        if self.tangential_damping is not None:
+            return self.tangential_damping
+        if self.normal_damping is None:
+            return None
+        return 0.5 * self.normal_damping
 
     @property
     def shear_modulus(self) -> float:
@@ -137,10 +199,14 @@ class PairTables:
 
     Attributes
     ----------
-    youngs_eff, shear_eff, beta, friction, kn, kt : (T + 1, T) arrays
+    youngs_eff, shear_eff, beta, friction, kn, kt, gamma_n, gamma_t, rolling_friction : \
+(T + 1, T) arrays
         Rows ``0..T-1``: type pairs; row ``T``: the wall against each type.
         ``youngs_eff`` Y* (Pa), ``shear_eff`` G* (Pa), ``beta`` (<= 0),
-        ``friction`` mu, ``kn``/``kt`` linear stiffnesses (N/m; 0 when unset).
+        ``friction`` mu, ``kn``/``kt`` linear and hooke stiffnesses (N/m; ``kt``
+        from :attr:`Material.hooke_tangential_stiffness`; 0 when unset),
+        ``gamma_n``/``gamma_t`` hooke damping rates (1/s; 0 when unset),
+        ``rolling_friction`` mu_r.
     """
 
     youngs_eff: np.ndarray
@@ -149,14 +215,25 @@ class PairTables:
     friction: np.ndarray
     kn: np.ndarray
     kt: np.ndarray
+    gamma_n: np.ndarray
+    gamma_t: np.ndarray
+    rolling_friction: np.ndarray
 
     def packed(self) -> np.ndarray:
-        """All tables stacked, shape (6, T + 1, T), in the order the kernels read."""
+        """All tables stacked, shape (9, T + 1, T), in the order the kernels read."""
         return np.ascontiguousarray(np.stack([self.youngs_eff, self.shear_eff, self.beta,
-                                              self.friction, self.kn, self.kt]))
+                                              self.friction, self.kn, self.kt, self.gamma_n,
+                                              self.gamma_t, self.rolling_friction]))
 
 
-def _mix(a: Material, b: Material) -> tuple[float, float, float, float, float, float]:
+def _mean(a: float | None, b: float | None, same: bool) -> float:
+    """Arithmetic mean of two per-material values (one of them when ``same``); 0 if unset."""
+    if a is None or b is None:
+        return 0.0
+    return a if same else 0.5 * (a + b)
+
+
+def _mix(a: Material, b: Material) -> tuple[float, ...]:
     ya = (1.0 - a.poisson_ratio ** 2) / a.youngs_modulus
     yb = (1.0 - b.poisson_ratio ** 2) / b.youngs_modulus
     ga = 2.0 * (2.0 - a.poisson_ratio) * (1.0 + a.poisson_ratio) / a.youngs_modulus
@@ -169,9 +246,13 @@ def _mix(a: Material, b: Material) -> tuple[float, float, float, float, float, f
             return 0.0
         return 2.0 * ka * kb / (ka + kb) if ka != kb else ka
 
+    same = a is b
     return (1.0 / (ya + yb), 1.0 / (ga + gb), float(beta_from_restitution(e)), mu,
             series(a.normal_stiffness, b.normal_stiffness),
-            series(a.tangential_stiffness, b.tangential_stiffness))
+            series(a.hooke_tangential_stiffness, b.hooke_tangential_stiffness),
+            _mean(a.normal_damping, b.normal_damping, same),
+            _mean(a.hooke_tangential_damping, b.hooke_tangential_damping, same),
+            _mean(a.rolling_friction, b.rolling_friction, same))
 
 
 def pair_tables(materials: Sequence[Material], wall_material: Material | None) -> PairTables:
@@ -186,12 +267,12 @@ def pair_tables(materials: Sequence[Material], wall_material: Material | None) -
         own material.
     """
     t = len(materials)
-    out = np.zeros((6, t + 1, t), dtype=np.float64)
+    out = np.zeros((len(PairTables.__dataclass_fields__), t + 1, t), dtype=np.float64)
     for i, a in enumerate(materials):
         for j, b in enumerate(materials):
             out[:, i, j] = _mix(a, b)
         out[:, t, i] = _mix(a, a if wall_material is None else wall_material)
-    return PairTables(*(out[k].copy() for k in range(6)))
+    return PairTables(*(out[k].copy() for k in range(out.shape[0])))
 
 
 def solid_volume(radii) -> float:

@@ -1,4 +1,4 @@
-"""Automatic time steps: a fraction of the Rayleigh time (Hertz) or of sqrt(m/k) (linear)."""
+"""Automatic time steps: a fraction of the Rayleigh time (Hertz) or of sqrt(m/k) (linear, hooke)."""
 
 from __future__ import annotations
 
@@ -35,6 +35,7 @@ def default_time_step(model: str, radii: np.ndarray, masses: np.ndarray, types: 
         shear = np.array([m.shear_modulus for m in materials])[types]
         nu = np.array([m.poisson_ratio for m in materials])[types]
         return float(RAYLEIGH_FRACTION * np.min(rayleigh_time(radii, density, shear, nu)))
+    # Linear and hooke (whose kt defaults to 2/7 kn).
     kn = np.array([m.normal_stiffness for m in materials])[types]
-    kt = np.array([m.tangential_stiffness for m in materials])[types]
+    kt = np.array([m.hooke_tangential_stiffness for m in materials])[types]
     return float(CRITICAL_FRACTION * np.min(np.sqrt(masses / np.maximum(kn, kt))))

@@ -10,7 +10,12 @@ sphere of radius ``r`` at distance ``d`` from the plane,
   ``en = delta_vec / (r - delta)`` like LIGGGHTS (``sidata.r = radi - deltan``);
 - contact radius ``cr = r - delta / 2``, ``vtr = vt - cr w x en``, torque
   ``-cr (en x Ft)``; the same force law as particle pairs
-  (:func:`grainsim.physics.contact_models.contact_force`).
+  (:func:`grainsim.physics.contact_models.contact_force`).  The hooke model
+  uses ``cr = r`` (LAMMPS ``fix wall/gran hooke/history``: ``wr = r w /
+  dist``, torque ``-r (en x Ft)``), with ``m* = m``;
+- rolling resistance (:mod:`grainsim.physics.rolling`) with
+  ``w_r = cr w / (r - delta)`` (LIGGGHTS' ``sidata.wr``), torque ``-M`` on
+  the particle.
 
 A particle whose centre crosses an open face leaves the simulation (see
 :mod:`grainsim.physics.integrator`).
@@ -24,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .contact_models import contact_force, spring_energy
+from .contact_models import _MUR, HOOKE, contact_force, spring_energy
+from .rolling import ROLL_EPSD2, rolling_torque
 
 __all__ = ["FACES", "Box", "wall_contact", "wall_forces_sparse",
            "wall_elastic_energy"]
@@ -109,8 +115,11 @@ def _wall_geometry(x, lo, hi, axis, upper):
 
 @njit(cache=True, inline="always")
 def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, types, active, lo,
-                 hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3):
+                 hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3, rolling, m1, m2, m3):
     """Force and torque of wall ``w`` on particle ``i``, and the new history.
+
+    ``h1..h3``: the tangential spring; ``rolling``, ``m1..m3``: the rolling
+    model code and its history (:mod:`grainsim.physics.rolling`).
 
     Returns
     -------
@@ -121,12 +130,14 @@ def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, type
         New tangential spring (0 if not touching).
     ratio : float
         ``delta / r``, -1 if not touching.
+    m1, m2, m3 : float
+        New rolling history (0 if not touching).
     """
     axis = wall_axis[w]
     dist, sign = _wall_geometry(positions[i, axis], lo, hi, axis, wall_upper[w])
     radius = radii[i]
     if not (active[i] and dist <= radius):
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0
+        return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     deltan = radius - dist
     r = radius - deltan
     rinv = 1.0 / r
@@ -150,19 +161,29 @@ def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, type
     vt1 = vr1 - vn * enx
     vt2 = vr2 - vn * eny
     vt3 = vr3 - vn * enz
-    cr = radius - 0.5 * deltan
+    cr = radius if model == HOOKE else radius - 0.5 * deltan
     wr1 = cr * omegas[i, 0] * rinv
     wr2 = cr * omegas[i, 1] * rinv
     wr3 = cr * omegas[i, 2] * rinv
     vtr1 = vt1 - (d3 * wr2 - d2 * wr3)
     vtr2 = vt2 - (d1 * wr3 - d3 * wr1)
     vtr3 = vt3 - (d2 * wr1 - d1 * wr2)
-    fn, ft1, ft2, ft3, s1, s2, s3 = contact_force(
+    row = props.shape[1] - 1
+    fn, ft1, ft2, ft3, s1, s2, s3, kn, kt = contact_force(
         model, deltan, enx, eny, enz, vn, vtr1, vtr2, vtr3, h1, h2, h3,
-        radius, masses[i], props, props.shape[1] - 1, types[i], dt, update)
-    return (True, fn * enx + ft1, fn * eny + ft2, fn * enz + ft3,
-            -cr * (eny * ft3 - enz * ft2), -cr * (enz * ft1 - enx * ft3),
-            -cr * (enx * ft2 - eny * ft1), s1, s2, s3, deltan / radius)
+        radius, masses[i], props, row, types[i], dt, update)
+    t1 = -cr * (eny * ft3 - enz * ft2)
+    t2 = -cr * (enz * ft1 - enx * ft3)
+    t3 = -cr * (enx * ft2 - eny * ft1)
+    if rolling:
+        r1, r2, r3, m1, m2, m3 = rolling_torque(
+            rolling, wr1, wr2, wr3, enx, eny, enz, fn, kn, kt, deltan, radius,
+            props[_MUR, row, types[i]], dt, update, m1, m2, m3)
+        t1 -= r1
+        t2 -= r2
+        t3 -= r3
+    return (True, fn * enx + ft1, fn * eny + ft2, fn * enz + ft3, t1, t2, t3, s1, s2, s3,
+            deltan / radius, m1, m2, m3)
 
 
 @njit(cache=True)
@@ -188,7 +209,7 @@ def wall_elastic_energy(model, order, positions, radii, types, active, lo, hi, w
 @njit(cache=True, parallel=True)
 def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, types, active, lo,
                        hi, wall_axis, wall_upper, props, dt, update, flag_in, history_in,
-                       flag_out, history_out, force, torque, overlap_ratio):
+                       flag_out, history_out, force, torque, overlap_ratio, rolling=0):
     """Force and torque of all walls on every particle, walls summed in fixed order.
 
     Springs and results are stored sparsely per particle: ``flag_out[i]`` is
@@ -209,17 +230,22 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
         Box corners.
     wall_axis : (W,) int64
     wall_upper : (W,) bool
-    props : (6, T + 1, T) float64
+    props : (9, T + 1, T) float64
         Packed tables; row ``T`` holds the wall properties.
     dt : float
     update : bool
         Advance the tangential springs (False: read them only).
     flag_in, flag_out : (N,) bool
-    history_in, history_out : (N, W, 3) float64
+    history_in, history_out : (N, W, 3 + H) float64
+        Tangential springs (m), then the ``H`` rolling history components
+        (3 for EPSD2: the previous rolling torque, N m).
     force, torque : (N, 3) float64, out
     overlap_ratio : (N,) float64, out
         Largest ``delta / r`` over the walls touched, -1 if none.
+    rolling : int
+        Rolling model code (:mod:`grainsim.physics.rolling`); 0: none.
     """
+    stored = rolling == ROLL_EPSD2
     n = positions.shape[0]
     nwalls = wall_axis.shape[0]
     for i in prange(n):
@@ -246,17 +272,29 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
             h1 = 0.0
             h2 = 0.0
             h3 = 0.0
+            m1 = 0.0
+            m2 = 0.0
+            m3 = 0.0
             if flagged:
                 h1 = history_in[i, w, 0]
                 h2 = history_in[i, w, 1]
                 h3 = history_in[i, w, 2]
-            touch, g1, g2, g3, u1, u2, u3, s1, s2, s3, ratio = wall_contact(
+                if stored:
+                    m1 = history_in[i, w, 3]
+                    m2 = history_in[i, w, 4]
+                    m3 = history_in[i, w, 5]
+            touch, g1, g2, g3, u1, u2, u3, s1, s2, s3, ratio, m1, m2, m3 = wall_contact(
                 model, i, w, positions, velocities, omegas, radii, masses, types, active,
-                lo, hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3)
+                lo, hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3, rolling,
+                m1, m2, m3)
             # Every spring of a flagged particle is written (zero if not touching).
             history_out[i, w, 0] = s1
             history_out[i, w, 1] = s2
             history_out[i, w, 2] = s3
+            if stored:
+                history_out[i, w, 3] = m1
+                history_out[i, w, 4] = m2
+                history_out[i, w, 5] = m3
             if touch:
                 f1 += g1
                 f2 += g2
