@@ -178,3 +178,82 @@ def test_bad_simulation_options():
     with pytest.raises(ValueError, match="wall_material lacks normal_stiffness"):
         make_sim(grainsim.Material(**SOFT, normal_stiffness=1e3, normal_damping=1.0),
                  model="hooke", wall_material=grainsim.Material(**SOFT))
+
+
+# ---- scene files ---------------------------------------------------------------------
+SCENE = """\
+[box]
+lo = [0.0, 0.0, 0.0]
+hi = [0.01, 0.01, 0.02]
+walls = ["x-", "x+", "y-", "y+", "z-"]
+
+[particles]
+count = 60
+radius = { distribution = "uniform", min = 0.5e-3, max = 0.8e-3 }
+seed = 3
+velocity = [0.0, 0.0, -0.1]
+
+[materials.glass]
+density = 2500.0
+youngs_modulus = 1.0e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+normal_stiffness = 2000.0
+normal_damping = 3000.0
+rolling_friction = 0.2
+
+[physics]
+model = "hooke"
+rolling_model = "cdt"
+
+[run]
+steps = 40
+dt = 2e-6
+"""
+
+
+def test_scene_sets_rolling_and_hooke(tmp_path):
+    from grainsim.io import parse_scene
+
+    scene = parse_scene(SCENE, tmp_path / "scene.toml")
+    sim = scene.build_simulation()
+    assert sim.model == "hooke" and sim.rolling_model == "cdt"
+    assert sim.materials[0].rolling_friction == 0.2
+    assert sim.materials[0].hooke_tangential_damping == 1500.0
+    again = parse_scene(scene.to_toml(), tmp_path / "again.toml").build_simulation()
+    sim.run(40)
+    again.run(40)
+    assert_same_bits(sim, again)
+    default = parse_scene(SCENE.replace('rolling_model = "cdt"\n', ""), tmp_path / "d.toml")
+    assert default.build_simulation().rolling_model == "epsd2"
+
+
+@pytest.mark.parametrize("old, new, key, words", [
+    ('rolling_model = "cdt"', 'rolling_model = "epsd"', "physics.rolling_model",
+     "unknown value"),
+    ("rolling_friction = 0.2", "rolling_friction = -0.2", "materials.glass.rolling_friction",
+     ">= 0"),
+    ("normal_damping = 3000.0\n", "", "materials.glass", "normal_damping"),
+])
+def test_bad_rolling_and_hooke_scenes(tmp_path, old, new, key, words):
+    from grainsim.io import SceneError, parse_scene
+
+    with pytest.raises(SceneError) as info:
+        parse_scene(SCENE.replace(old, new), tmp_path / "scene.toml")
+    assert info.value.key == key, str(info.value)
+    assert words in str(info.value)
+
+
+def test_rolling_checkpoint_continues_exactly(tmp_path):
+    mat = grainsim.Material(**SOFT, normal_stiffness=2000.0, normal_damping=3000.0,
+                            rolling_friction=0.2)
+    sim = make_sim(mat, model="hooke", rolling_model="epsd2")
+    sim.run(50)
+    grainsim.save_checkpoint(tmp_path / "run.npz", sim)
+    again = grainsim.load_checkpoint(tmp_path / "run.npz")
+    assert (again.model, again.rolling_model) == ("hooke", "epsd2")
+    sim.run(30)
+    again.run(30)
+    assert_same_bits(sim, again)
+    assert np.array_equal(rolling_torques(sim)[1], rolling_torques(again)[1])

@@ -42,10 +42,13 @@ or generated:
 ``[materials.NAME]`` (at least one)
     ``density`` (kg/m^3), ``youngs_modulus`` (Pa), ``poisson_ratio``,
     ``restitution``, ``friction`` required; ``normal_stiffness``,
-    ``tangential_stiffness`` (N/m) for the linear model
-    (:class:`grainsim.Material`).
+    ``tangential_stiffness`` (N/m) for the linear and hooke models,
+    ``normal_damping``, ``tangential_damping`` (1/s) for the hooke model,
+    ``rolling_friction`` (default 0) (:class:`grainsim.Material`).
 ``[physics]``
-    ``model`` : ``"hertz"`` or ``"linear"``.  Default ``"hertz"``.
+    ``model`` : ``"hertz"``, ``"linear"`` or ``"hooke"``.  Default ``"hertz"``.
+    ``rolling_model`` : ``"epsd2"``, ``"cdt"`` or ``"none"`` (acts where a
+    material has ``rolling_friction > 0``).  Default ``"epsd2"``.
     ``gravity`` : 3 numbers (m/s^2).  Default ``[0, 0, -9.81]``.
     ``types`` : list of material names; particle type ``k`` is made of
     ``types[k]``.  Default: the only material (required with several).
@@ -165,6 +168,7 @@ class Scene:
             "box": (np.array(c["box"]["lo"]), np.array(c["box"]["hi"])),
             "walls": tuple(c["box"]["walls"]),
             "model": physics["model"],
+            "rolling_model": physics["rolling_model"],
             "gravity": tuple(physics["gravity"]),
             "max_overlap": physics["max_overlap"],
             "grid": grid["kind"],

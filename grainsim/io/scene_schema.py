@@ -22,7 +22,7 @@ from ..insertion import Insertion
 from ..observables import validate_region
 from ..outlets import Outlet
 from ..packing import DISTRIBUTIONS
-from ..physics import FACES, MODELS, Material
+from ..physics import FACES, MODELS, ROLLING_MODELS, Material
 from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
 
@@ -35,7 +35,8 @@ _INSERTION_KEYS = ("region", "rate", "mass_rate", "count", "mass", "radius", "ve
                    "velocity_spread", "type", "start", "stop", "every", "seed", "attempts",
                    "name")
 _MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
-                  "normal_stiffness", "tangential_stiffness")
+                  "normal_stiffness", "tangential_stiffness", "normal_damping",
+                  "tangential_damping", "rolling_friction")
 _MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
 _GENERATE_KEYS = ("count", "radius", "region", "arrangement", "gap", "seed", "velocity", "type")
 _ARRANGEMENTS = ("lattice", "random", "dense")
@@ -315,10 +316,12 @@ def _materials(ctx: SceneContext, raw: Any) -> dict:
 
 
 def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
-    spec = _table(ctx, "physics", raw, ("model", "gravity", "types", "wall_material",
-                                        "max_overlap", "frozen_types"))
+    spec = _table(ctx, "physics", raw, ("model", "rolling_model", "gravity", "types",
+                                        "wall_material", "max_overlap", "frozen_types"))
     out: dict[str, Any] = {
         "model": _string(ctx, "physics.model", spec.get("model", "hertz"), tuple(MODELS)),
+        "rolling_model": _string(ctx, "physics.rolling_model",
+                                 spec.get("rolling_model", "epsd2"), tuple(ROLLING_MODELS)),
         "gravity": _vector(ctx, "physics.gravity", spec.get("gravity", [0.0, 0.0, -9.81])),
     }
     names = tuple(materials)
@@ -351,13 +354,14 @@ def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
     if not 0.0 < max_overlap < 1.0:
         raise ctx.error("physics.max_overlap", f"must lie in (0, 1), got {max_overlap!r}")
     out["max_overlap"] = max_overlap
-    if out["model"] == "linear":
-        used = set(out["types"]) | ({out["wall_material"]} if "wall_material" in out else set())
-        for name in sorted(used):
-            for k in ("normal_stiffness", "tangential_stiffness"):
-                if k not in materials[name]:
-                    raise ctx.error(f"materials.{name}",
-                                    f"physics.model = \"linear\" needs materials.{name}.{k}")
+    needed = {"linear": ("normal_stiffness", "tangential_stiffness"),
+              "hooke": ("normal_stiffness", "normal_damping")}.get(out["model"], ())
+    used = set(out["types"]) | ({out["wall_material"]} if "wall_material" in out else set())
+    for name in sorted(used):
+        for k in needed:
+            if k not in materials[name]:
+                raise ctx.error(f"materials.{name}",
+                                f"physics.model = \"{out['model']}\" needs materials.{name}.{k}")
     return out
 
 

@@ -87,8 +87,8 @@ from numba import njit, prange
 
 from .rolling import ROLL_EPSD2, rolling_torque
 
-__all__ = ["HERTZ", "LINEAR", "HOOKE", "MODELS", "PAIR_COLUMNS", "contact_force", "empty_pair_result",
-           "pair_contact", "pair_forces", "touching_first",
+__all__ = ["HERTZ", "LINEAR", "HOOKE", "MODELS", "PAIR_COLUMNS", "contact_force",
+           "empty_pair_result", "pair_contact", "pair_forces", "touching_first",
            "pair_elastic_energy"]
 
 #: Model codes the kernels switch on.

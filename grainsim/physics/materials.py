@@ -2,8 +2,9 @@
 
 A :class:`Material` holds what a user measures: density, Young's modulus,
 Poisson ratio, restitution, sliding and rolling friction coefficients (and,
-for the linear and hooke models, contact stiffnesses and damping rates).  :func:`pair_tables` turns one material per
-particle type into the per-type-pair tables the kernels read.
+for the linear and hooke models, contact stiffnesses and damping rates).
+:func:`pair_tables` turns one material per particle type into the
+per-type-pair tables the kernels read.
 
 Mixing rules (LIGGGHTS 3.8 is the reference; ``src/global_properties.cpp``)
 ------------------------------------------------------------------------

@@ -74,6 +74,13 @@ def rolling_code(name: str, rolling_friction: np.ndarray) -> int:
     ------
     ValueError
         If ``name`` is not a key of :data:`ROLLING_MODELS`.
+
+    Examples
+    --------
+    >>> rolling_code("epsd2", np.zeros((2, 1))) == ROLL_NONE
+    True
+    >>> rolling_code("epsd2", np.array([[0.1], [0.0]])) == ROLL_EPSD2
+    True
     """
     if not isinstance(name, str) or name not in ROLLING_MODELS:
         raise ValueError(f"unknown rolling_model {name!r}; choose one of "
