@@ -101,7 +101,7 @@ set             group all density 1.9098593
 
 def timed_deck(steps: int) -> str:
     return (COMMON + "read_data       state.data\n" + PHYSICS
-            + f"thermo_style    custom step atoms c_vx\nthermo_modify   format float %.10g\n"
+            + "thermo_style    custom step atoms c_vx\nthermo_modify   format float %.10g\n"
             + f"thermo          {SAMPLE_EVERY}\nrun             {steps}\n"
             + "write_dump      all custom final.dump id type x y z vx vy vz "
               "modify sort id format float %.12g\n")
@@ -236,9 +236,12 @@ def main() -> None:
                                       "x": dump[:, 2:5], "v": dump[:, 5:8]}
                 else:
                     sim = build_simulation(state, cores)
-                    samples = []
-                    sim.add_writer(lambda s: samples.append(
-                        float(s.velocities[~s.frozen, 0].mean())), grainsim.Periodic(SAMPLE_EVERY))
+                    samples: list[float] = []
+
+                    def sample(s: grainsim.Simulation, into: list[float] = samples) -> None:
+                        into.append(float(s.velocities[~s.frozen, 0].mean()))
+
+                    sim.add_writer(sample, grainsim.Periodic(SAMPLE_EVERY))
                     t = time.perf_counter()
                     sim.run(args.steps)
                     times.setdefault(label, []).append(time.perf_counter() - t)
@@ -266,10 +269,9 @@ def main() -> None:
               f"difference {abs(b - a) / abs(a):.2%}")
         base = float(state["x"][frozen, 2].mean())
         print("\nvelocity profile vx(z) at the end, z - base in diameters:")
-        pa = profile(results["LAMMPS 1"]["x"][:, 2][~frozen], results["LAMMPS 1"]["v"][:, 0][~frozen],
-                     base)
-        pb = profile(results["grainsim 1"]["x"][:, 2][~frozen],
-                     results["grainsim 1"]["v"][:, 0][~frozen], base)
+        pa, pb = (profile(results[f"{code} 1"]["x"][~frozen, 2],
+                          results[f"{code} 1"]["v"][~frozen, 0], base)
+                  for code in ("LAMMPS", "grainsim"))
         print(f"{'layer':>6} {'LAMMPS':>10} {'grainsim':>10}")
         for k in sorted(set(pa) | set(pb)):
             print(f"{k:6d} {pa.get(k, math.nan):10.5f} {pb.get(k, math.nan):10.5f}")
