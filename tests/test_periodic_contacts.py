@@ -68,7 +68,14 @@ def test_periodic_grids_match_brute_force(data, grid):
     assert_same_contacts(found, expected, grid)
     np.testing.assert_array_equal(found.shifts, expected.shifts)
     assert found.shifts.dtype == np.int64 and found.shifts.shape == (len(found), 3)
-    assert found.stats["ghosts"] > 0
+    # Ghosts exist where a sphere lies within reach of a periodic face (not otherwise:
+    # two spheres far from every face need none).
+    lo, hi = box
+    reach = 2.0 * radii.max() + margin
+    near = any(np.any((x[:, a] - lo[a] < reach) | (hi[a] - x[:, a] < reach))
+               for a in range(3) if periodic[a])
+    if near:
+        assert found.stats["ghosts"] > 0
 
 
 def _separation(x, pairs, shifts, box):
