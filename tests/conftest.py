@@ -1,6 +1,18 @@
-"""Shared test helpers."""
+"""Shared test helpers, and the hypothesis profile.
+
+Property tests draw the same examples on every run (``derandomize``), so that CI
+passes or fails on the code, not on the draw; ``HYPOTHESIS_PROFILE=explore``
+draws fresh examples (and more of them) to hunt for new failures.
+"""
+
+import os
 
 import numpy as np
+from hypothesis import settings
+
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", max_examples=500)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
 def assert_same_contacts(found, expected, label=""):
