@@ -65,8 +65,12 @@ def impact_scene(radius: float, speed: float):
     return x, v, w, lo, hi
 
 
-def run_lammps(workdir: Path, x, v, w, radius, density, lo, hi, coeffs: str, dt, steps):
-    """Run the scene in LAMMPS with ``gran/hooke/history coeffs``; final v and w."""
+def run_lammps(workdir: Path, x, v, w, radius, density, lo, hi, coeffs: str, dt, steps,
+               frozen=None):
+    """Run the scene in LAMMPS with ``gran/hooke/history coeffs``; final v and w.
+
+    ``frozen``: indices of spheres held by ``fix freeze`` (and not integrated).
+    """
     n = len(x)
     lines = ["LAMMPS data", "", f"{n} atoms", "1 atom types", ""]
     for axis, name in enumerate("xyz"):
@@ -92,10 +96,17 @@ pair_style gran/hooke/history {coeffs}
 pair_coeff * *
 timestep {dt!r}
 fix zw all wall/gran hooke/history {coeffs} zplane 0.0 NULL
-fix integr all nve/sphere
+{{freeze}}
 run {steps}
 write_dump all custom final.txt id vx vy vz omegax omegay omegaz modify format float %.17g
 """
+    if frozen is None or len(frozen) == 0:
+        freeze = "fix integr all nve/sphere"
+    else:
+        ids = " ".join(str(int(k) + 1) for k in frozen)
+        freeze = (f"group base id {ids}\ngroup mobile subtract all base\n"
+                  f"fix hold base freeze\nfix integr mobile nve/sphere")
+    deck = deck.replace("{freeze}", freeze)
     (workdir / "deck.in").write_text(deck)
     out = subprocess.run([LAMMPS, "-in", "deck.in", "-log", "none", "-nocite"], cwd=workdir,
                          capture_output=True, text=True, timeout=120)
@@ -152,3 +163,31 @@ def test_hooke_oblique_impacts_match_lammps(name, tmp_path):
     dw = np.abs(sim.angular_velocities - w_ref).max()
     assert dv <= 1e-6 * SPEED, dv / SPEED
     assert dw <= 1e-6 * SPEED / RADIUS, dw * RADIUS / SPEED
+
+
+def test_impacts_on_frozen_spheres_match_lammps_fix_freeze(tmp_path):
+    """The resting spheres frozen (LAMMPS ``fix freeze``): ``m*`` of a contact with a
+    frozen sphere is the moving sphere's mass, which changes the damping by 2x."""
+    mat, coeffs = CASES["defaults"]
+    dt, steps = 2e-6, 600
+    x, v, w, lo, hi = impact_scene(RADIUS, SPEED)
+    frozen = np.zeros(len(x), bool)
+    frozen[1::3] = True
+    v_ref, w_ref = run_lammps(tmp_path, x, v, w, RADIUS, mat.density, lo, hi, coeffs, dt,
+                              steps, frozen=np.flatnonzero(frozen))
+    results = {}
+    for rule in ("frozen", "free"):
+        sim = grainsim.Simulation.from_arrays(x, np.full(len(x), RADIUS), v, w, box=(lo, hi),
+                                              walls=("z-",), material=mat, model="hooke",
+                                              frozen=frozen if rule == "frozen" else None,
+                                              dt=dt, gravity=(0.0, 0.0, 0.0),
+                                              skin=0.2 * RADIUS)
+        sim.run(steps)
+        results[rule] = sim.velocities[2::3], sim.angular_velocities[2::3]
+    np.testing.assert_array_equal(v_ref[1::3], 0.0)
+    dv = np.abs(results["frozen"][0] - v_ref[2::3]).max()
+    dw = np.abs(results["frozen"][1] - w_ref[2::3]).max()
+    assert dv <= 1e-6 * SPEED, dv / SPEED
+    assert dw <= 1e-6 * SPEED / RADIUS, dw * RADIUS / SPEED
+    # A free resting sphere gives another rebound: the comparison can tell them apart.
+    assert np.abs(results["free"][0] - v_ref[2::3]).max() > 1e-2 * SPEED
