@@ -158,10 +158,16 @@ def loop_time(log: str) -> float:
     return float(re.findall(r"Loop time of ([0-9.eE+-]+) on", log)[-1])
 
 
-def thermo_vx(log: str) -> np.ndarray:
-    """c_vx of the timed run's thermo rows (step, atoms, c_vx)."""
+def thermo_vx(log: str) -> dict[int, float]:
+    """Step -> c_vx of the timed run's thermo rows (step, atoms, c_vx)."""
     rows = re.findall(r"^\s*(\d+)\s+(\d+)\s+([-0-9.eE+]+)\s*$", log, re.M)
-    return np.array([float(r[2]) for r in rows])
+    first = int(rows[0][0]) if rows else 0      # steps counted from the run's start
+    return {int(r[0]) - first: float(r[2]) for r in rows}
+
+
+def mean_after_start(samples: dict[int, float]) -> float:
+    """Mean of the samples at steps > 0 (the same steps in both codes)."""
+    return float(np.mean([v for k, v in sorted(samples.items()) if k > 0]))
 
 
 def build_simulation(state: dict, threads: int) -> grainsim.Simulation:
@@ -205,6 +211,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2_000)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--no-mpi", action="store_true", help="skip the 2-rank LAMMPS runs")
+    parser.add_argument("--state", type=Path, default=None,
+                        help="settled state (LAMMPS data file): read it if it exists, "
+                             "else settle and write it there")
     parser.add_argument("--quick", action="store_true",
                         help="smoke run: --settle 2000 --steps 300 --repeats 1")
     args = parser.parse_args()
@@ -216,9 +225,15 @@ def main() -> None:
     print(f"# chute: {platform.processor() or platform.machine()}, grainsim {grainsim.__version__}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        t0 = time.perf_counter()
-        run_lammps(settle_deck(args.settle), folder, 1)
-        print(f"LAMMPS settled {args.settle} steps in {time.perf_counter() - t0:.0f} s")
+        if args.state is not None and args.state.exists():
+            shutil.copy(args.state, folder / "state.data")
+            print(f"settled state from {args.state}")
+        else:
+            t0 = time.perf_counter()
+            run_lammps(settle_deck(args.settle), folder, 1)
+            print(f"LAMMPS settled {args.settle} steps in {time.perf_counter() - t0:.0f} s")
+            if args.state is not None:
+                shutil.copy(folder / "state.data", args.state)
         state = read_data(folder / "state.data")
         n = len(state["radius"])
         frozen = state["type"] == 2
@@ -232,22 +247,22 @@ def main() -> None:
                     times.setdefault(label, []).append(loop_time(log))
                     dump = read_dump(folder / "final.dump")
                     dump = dump[np.argsort(dump[:, 0])]
-                    results[label] = {"vx": float(thermo_vx(log)[1:].mean()),
+                    results[label] = {"vx": mean_after_start(thermo_vx(log)),
                                       "x": dump[:, 2:5], "v": dump[:, 5:8]}
                 else:
                     sim = build_simulation(state, cores)
-                    samples: list[float] = []
+                    samples: dict[int, float] = {}
 
-                    def sample(s: grainsim.Simulation, into: list[float] = samples) -> None:
-                        into.append(float(s.velocities[~s.frozen, 0].mean()))
+                    def sample(s: grainsim.Simulation, into: dict = samples) -> None:
+                        into[s.step_count] = float(s.velocities[~s.frozen, 0].mean())
 
                     sim.add_writer(sample, grainsim.Periodic(SAMPLE_EVERY))
                     t = time.perf_counter()
                     sim.run(args.steps)
                     times.setdefault(label, []).append(time.perf_counter() - t)
-                    results[label] = {"vx": float(np.mean(samples[1:])),
+                    results[label] = {"vx": mean_after_start(samples),
                                       "x": sim.unwrapped_positions, "v": sim.velocities,
-                                      "rebuilds": sim.stats()}
+                                      "rebuilds": sim.rebuilds}
         print(f"\n{n} spheres ({int(frozen.sum())} frozen), {args.steps} steps, "
               f"min of {args.repeats}\n")
         print(f"{'run':<12} {'s':>8} {'ns/particle-step':>17} {'ns/contact-step':>16} "
@@ -259,7 +274,8 @@ def main() -> None:
             t = min(ts)
             best[label] = t
             print(f"{label:<12} {t:8.3f} {t / (n * args.steps) * 1e9:17.1f} "
-                  f"{t / (contacts * args.steps) * 1e9:16.1f} {contacts:9d} {res['vx']:10.5f}")
+                  f"{t / (contacts * args.steps) * 1e9:16.1f} {contacts:9d} {res['vx']:10.5f}"
+                  + (f"  ({res['rebuilds']} pair-list builds)" if "rebuilds" in res else ""))
         print()
         for cores in ranks:
             ratio = best[f"LAMMPS {cores}"] / best[f"grainsim {cores}"]
