@@ -273,6 +273,49 @@ def canonical_pairs(first: np.ndarray, second: np.ndarray, shift: np.ndarray,
                     np.ascontiguousarray(shift, dtype=np.int64))
 
 
+def merge_pairs(inner: np.ndarray, inner_distance: np.ndarray, across: Contacts, n: int,
+                stats: dict[str, Any]) -> Contacts:
+    """Merge the unshifted pairs ``inner`` ((K, 2), sorted, ``i < j``) with ``across``.
+
+    The same pair in both (two images within reach) keeps the nearer, ties
+    the smaller shift, as :func:`canonical_pairs` does within one list.
+    """
+    m = len(across)
+    if m == 0:
+        return Contacts(np.ascontiguousarray(inner, dtype=np.int64),
+                        np.ascontiguousarray(inner_distance),
+                        _offsets(inner[:, 0], n), stats, np.zeros((len(inner), 3), np.int64))
+    key_inner = inner[:, 0] * n + inner[:, 1]
+    key_across = across.pairs[:, 0] * n + across.pairs[:, 1]
+    at = np.searchsorted(key_inner, key_across)
+    twice = np.empty(0, np.int64)
+    if key_inner.size:
+        twice = np.flatnonzero((at < key_inner.size)
+                               & (key_inner[np.minimum(at, key_inner.size - 1)] == key_across))
+    pairs, distance = inner, np.asarray(inner_distance)
+    shifts = np.zeros((len(inner), 3), np.int64)
+    take = np.ones(m, np.bool_)
+    if twice.size:
+        pairs, distance = pairs.copy(), distance.copy()
+        for k in twice:  # rare: only boxes within rounding of the minimum length
+            row, d, sh = at[k], across.distances[k], across.shifts[k]
+            first_nonzero = sh[np.flatnonzero(sh)[0]] if sh.any() else 0
+            if d < distance[row] or (d == distance[row] and first_nonzero < 0):
+                distance[row], shifts[row] = d, sh
+            take[k] = False
+    rows = np.flatnonzero(take)
+    pairs = np.insert(pairs, at[rows], across.pairs[rows], axis=0)
+    distance = np.insert(distance, at[rows], across.distances[rows])
+    shifts = np.insert(shifts, at[rows], across.shifts[rows], axis=0)
+    return Contacts(np.ascontiguousarray(pairs, dtype=np.int64), np.ascontiguousarray(distance),
+                    _offsets(pairs[:, 0], n), stats, np.ascontiguousarray(shifts))
+
+
+def _offsets(first: np.ndarray, n: int) -> np.ndarray:
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(first, minlength=n), out=offsets[1:])
+    return offsets
+
 class PeriodicGrid(Grid):
     """Any grid of :data:`~grainsim.contact.GRIDS` over spheres and their ghost images.
 
@@ -347,25 +390,23 @@ class PeriodicGrid(Grid):
         stats["ghosts"] = self.ghosts
         stats["periodic"] = tuple(AXES[a] for a in np.flatnonzero(self.periodic))
         a, b = found.pairs[:, 0], found.pairs[:, 1]   # a < b, augmented numbering
-        # Originals come first, so a < b means the lower end is an original only if a < n.
-        # Keep exactly the pairs whose lower-*sphere*-index end is an original.
-        ia = np.where(a < n, a, self._ghost_of[np.maximum(a - n, 0)] if self.ghosts else a)
-        ib = np.where(b < n, b, self._ghost_of[np.maximum(b - n, 0)] if self.ghosts else b)
-        a_original = a < n
-        b_original = b < n
-        keep = (ia != ib) & (((ia < ib) & a_original) | ((ib < ia) & b_original))
-        a, b, ia, ib = a[keep], b[keep], ia[keep], ib[keep]
-        distance = found.distances[keep]
-        shift = np.zeros((a.size, 3), np.int64)
-        # The other end carries the shift, oriented from the lower index to the higher.
-        a_is_low = ia < ib
-        ghost_b = a_is_low & (b >= n)
-        shift[ghost_b] = self._ghost_shift[b[ghost_b] - n]
-        ghost_a = ~a_is_low & (a >= n)
-        shift[ghost_a] = self._ghost_shift[a[ghost_a] - n]
-        first = np.minimum(ia, ib)
-        second = np.maximum(ia, ib)
-        result = canonical_pairs(first, second, shift, distance, n, stats)
+        # Pairs of two originals (b < n, hence a < n) are canonical already, sorted,
+        # unshifted: only the few with a ghost end need mapping, sorting and merging.
+        inner = b < n
+        a, b = a[~inner], b[~inner]
+        ghost_distance = found.distances[~inner]
+        # Here b is a ghost.  Keep exactly the pairs whose lower-*sphere*-index end is an
+        # original: a original and of the lower sphere index (a ghost a, with b > a,
+        # would make both ends ghosts; ia > ib is the same pair seen from ib's original).
+        ib = self._ghost_of[b - n] if self.ghosts else b
+        keep = (a < n) & (a < ib)
+        a, b, ib = a[keep], b[keep], ib[keep]
+        distance = ghost_distance[keep]
+        # The other end, b, carries the shift, from the lower index to the higher.
+        shift = self._ghost_shift[b - n] if self.ghosts else np.zeros((0, 3), np.int64)
+        ia = a
+        across = canonical_pairs(ia, ib, shift, distance, n, stats)
+        result = merge_pairs(found.pairs[inner], found.distances[inner], across, n, stats)
         stats["entries"] = self.grid.entries
         stats["query_seconds"] = stats.get("query_seconds", 0.0) + time.perf_counter() - t0
         stats["build_seconds"] = self.build_seconds
