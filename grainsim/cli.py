@@ -1,8 +1,15 @@
-"""Command-line interface: a thin layer over the Python API."""
+"""Command-line interface: a thin layer over the Python API.
+
+A user error (a bad option or scene, an output folder that cannot be used, a
+scheduler that cannot be reached, an interrupt) ends a command with one line
+on standard error and a non-zero exit status, never a traceback;
+``grainsim --debug COMMAND`` shows the traceback too.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -23,8 +30,26 @@ def _detect(args: argparse.Namespace) -> int:
         return _detect_with(args, count)
 
 
+def _check_detect(args: argparse.Namespace) -> None:
+    """Raise ``ValueError`` naming the first bad option of ``grainsim detect``."""
+    if args.n < 1:
+        raise ValueError(f"--n must be an integer >= 1, got {args.n}")
+    if not (math.isfinite(args.ratio) and args.ratio >= 1):
+        raise ValueError(f"--ratio (rmax / rmin) must be finite and >= 1, got {args.ratio!r}")
+    if not (math.isfinite(args.rmax) and args.rmax > 0):
+        raise ValueError(f"--rmax must be positive and finite, got {args.rmax!r}")
+    if not (math.isfinite(args.solid_fraction) and 0 < args.solid_fraction <= 1):
+        raise ValueError(f"--solid-fraction must lie in (0, 1], got {args.solid_fraction!r}")
+
+
+def _cell(value: float | None) -> str:
+    """A grid's cell size for the table (``-``: the grid has none, e.g. brute force)."""
+    return "-" if value is None else f"{value:.4g}"
+
+
 def _detect_with(args: argparse.Namespace, count: int) -> int:
     """:func:`_detect` once ``count`` Numba threads are set."""
+    _check_detect(args)
     positions, radii = random_packing(args.n, args.rmax / args.ratio, args.rmax,
                                       args.solid_fraction, args.distribution, seed=args.seed)
     print(f"grainsim {__version__}: contact detection on {args.n:,} random spheres, "
@@ -41,7 +66,7 @@ def _detect_with(args: argparse.Namespace, count: int) -> int:
         contacts = find_contacts(positions, radii, grid=grid)
         elapsed = time.perf_counter() - t0
         s = contacts.stats
-        print(f"{grid:<8} {s['cell_size']:>10.4g} {s['entries']:>11,} {s['candidates']:>12,} "
+        print(f"{grid:<8} {_cell(s['cell_size']):>10} {s['entries']:>11,} {s['candidates']:>12,} "
               f"{len(contacts):>10,} {1e3 * s['build_seconds']:>9.1f} "
               f"{1e3 * s['query_seconds']:>9.1f} {1e9 * elapsed / args.n:>12.1f}")
         if reference is None:
@@ -56,20 +81,15 @@ def _detect_with(args: argparse.Namespace, count: int) -> int:
 def _run(args: argparse.Namespace) -> int:
     """Run a scene file, or resume from a checkpoint (thin layer over grainsim.io)."""
     from .io import resume_run, run_scene
-    from .simulation import SimulationError
 
     if (args.scene is None) == (args.resume is None):
         print("grainsim run: error: give a SCENE file or --resume CHECKPOINT (not both)",
               file=sys.stderr)
         return 2
     options = dict(directory=args.out, checkpoint_every=args.checkpoint_every,
-                   quiet=args.quiet, threads=args.threads)
-    try:
-        result = (run_scene(args.scene, **options) if args.resume is None
-                  else resume_run(args.resume, **options))
-    except SimulationError as error:
-        print(f"grainsim: simulation error: {error}", file=sys.stderr)
-        return 1
+                   quiet=args.quiet, threads=args.threads, overwrite=args.overwrite)
+    result = (run_scene(args.scene, **options) if args.resume is None
+              else resume_run(args.resume, **options))
     if result.status == "interrupted":
         print(f"grainsim: interrupted at step {result.step}; checkpoint {result.checkpoint}; "
               f"continue with: grainsim run --resume {result.checkpoint}", file=sys.stderr)
@@ -87,7 +107,7 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"grainsim demo: 1,000 spheres settling for 10,000 steps, outputs into "
               f"{args.out or DEFAULT_DEMO_DIRECTORY} (the very first grainsim run compiles "
               f"its kernels once, which can take minutes)", file=sys.stderr)
-    result = run_demo(args.out, quiet=args.quiet)
+    result = run_demo(args.out, quiet=args.quiet, overwrite=args.overwrite)
     print(f"grainsim demo: {result.step} steps done; outputs in {result.directory} "
           f"(open {result.directory / 'particles.pvd'} in ParaView)")
     return 0 if result.status == "completed" else 130
@@ -95,7 +115,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     """The seed's experiment: every grid over a sweep of (rmin, rmax); see grainsim.study."""
-    from .study import CaseFailedError, ContactMismatchError, SweepOptions, prepare, run_sweep
+    from .study import SweepOptions, prepare, run_sweep
     from .study.cases import QUICK_OPTIONS
 
     base = QUICK_OPTIONS if args.quick else SweepOptions()
@@ -115,14 +135,12 @@ def _compare(args: argparse.Namespace) -> int:
           f"N = {options.n:,}, {options.steps} steps x {options.repeats} repeat(s) -> {args.out}",
           file=sys.stderr)
     try:
-        result = run_sweep(options, args.out, resume=args.resume, scheduler=args.scheduler)
+        result = run_sweep(options, args.out, resume=args.resume, overwrite=args.overwrite,
+                           scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout)
     except KeyboardInterrupt:
         print(f"grainsim: interrupted; finished cases are kept in {args.out}/results.csv, "
               f"continue with --resume", file=sys.stderr)
         return 130
-    except (ContactMismatchError, CaseFailedError) as error:
-        print(f"grainsim: error: {error}", file=sys.stderr)
-        return 1
     print(f"{len(result.ran)} cases run, {len(result.skipped)} resumed; report: "
           f"{result.out / 'report.md'}")
     return 0
@@ -132,8 +150,15 @@ def _compare(args: argparse.Namespace) -> int:
 QUICK_SIZED = ("rmin", "rmax", "n", "steps", "repeats")
 
 
+def _add_debug(parser: argparse.ArgumentParser) -> None:
+    """``--debug`` after the command too (``grainsim run --debug ...``)."""
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error")
+
+
 def _add_compare(commands) -> None:
     from .study.cases import DEFAULT_SOLID_FRACTION, QUICK_OPTIONS, READINGS, SCENES, SweepOptions
+    from .study.cluster import DEFAULT_SCHEDULER_TIMEOUT
 
     default, quick = SweepOptions(), QUICK_OPTIONS
 
@@ -202,16 +227,27 @@ def _add_compare(commands) -> None:
                          help="output folder (default grainsim-compare; --quick: "
                               "grainsim-compare-quick)")
     compare.add_argument("--resume", action="store_true",
-                         help="continue the sweep in --out, skipping its finished cases")
+                         help="continue the sweep in --out, skipping its finished cases; "
+                              "the options must be the sweep's (see its sweep.json)")
+    compare.add_argument("--overwrite", action="store_true",
+                         help="delete a previous sweep's results in --out first")
     compare.add_argument("--scheduler", metavar="ADDRESS", default=None,
                          help="run cases on this Dask distributed scheduler, one per worker "
                               "at a time (needs grainsim[dask])")
+    compare.add_argument("--scheduler-timeout", type=float, metavar="SECONDS",
+                         default=DEFAULT_SCHEDULER_TIMEOUT,
+                         help="give up connecting to --scheduler after this long "
+                              "(default %(default)s)")
+    _add_debug(compare)
     compare.set_defaults(func=_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="grainsim", description=__doc__)
+    parser = argparse.ArgumentParser(prog="grainsim", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"grainsim {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error")
     commands = parser.add_subparsers(dest="command", required=True)
     detect = commands.add_parser("detect", help="contact detection demo on a random packing")
     detect.add_argument("--n", type=int, default=200_000, help="number of spheres")
@@ -223,31 +259,74 @@ def build_parser() -> argparse.ArgumentParser:
                         choices=sorted(GRIDS))
     detect.add_argument("--threads", type=int, default=0, help="Numba threads (0: all)")
     detect.add_argument("--seed", type=int, default=0)
+    _add_debug(detect)
     detect.set_defaults(func=_detect)
     _add_compare(commands)
     run = commands.add_parser("run", help="run a TOML scene file (or resume a checkpoint)")
     run.add_argument("scene", nargs="?", help="scene file (TOML)")
     run.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint")
-    run.add_argument("--out", metavar="DIR", help="output folder (default: the scene's)")
+    run.add_argument("--out", metavar="DIR",
+                     help="output folder (default: the scene's output.directory; with "
+                          "--resume, the checkpoint's own folder)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="delete a previous run's outputs in the output folder first "
+                          "(by default such a folder is refused)")
     run.add_argument("--checkpoint-every", type=int, metavar="N",
                      help="write a checkpoint every N steps (0: none)")
     run.add_argument("--threads", type=int, help="Numba threads (0: all)")
     run.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    _add_debug(run)
     run.set_defaults(func=_run)
     demo = commands.add_parser("demo", help="run a built-in scene end to end (under a minute)")
     demo.add_argument("--out", metavar="DIR", help="output folder (default: ./grainsim-demo)")
+    demo.add_argument("--overwrite", action="store_true",
+                      help="delete a previous demo's outputs in the output folder first")
     demo.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    _add_debug(demo)
     demo.set_defaults(func=_demo)
     return parser
 
 
+def _message(error: BaseException) -> str:
+    """One line saying what went wrong, for an error the user can act on."""
+    if isinstance(error, OSError) and error.strerror and error.filename:
+        return f"{error.filename}: {error.strerror}"
+    text = str(error) or type(error).__name__
+    cause = error.__cause__
+    if cause is not None and str(cause) and str(cause) not in text:
+        text += f" ({type(cause).__name__}: {cause})"
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0: done, 130: interrupted)."""
+    from .simulation import SimulationError, WriterError
+    from .study.errors import CaseFailedError, ContactMismatchError, SchedulerError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as error:
-        print(f"grainsim: error: {error}", file=sys.stderr)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("grainsim: interrupted", file=sys.stderr)
+        return 130
+    except ValueError as error:  # bad options, scenes, files, output folders
+        if args.debug:
+            raise
+        print(f"grainsim: error: {_message(error)}", file=sys.stderr)
         return 2
+    except SimulationError as error:
+        if args.debug:
+            raise
+        print(f"grainsim: simulation error: {_message(error)}", file=sys.stderr)
+        return 1
+    except (OSError, MemoryError, WriterError, CaseFailedError, ContactMismatchError,
+            SchedulerError) as error:
+        if args.debug:
+            raise
+        print(f"grainsim: error: {_message(error)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -48,7 +48,12 @@ from .contact import find_contacts
 from .contact.find import validate_grid
 from .contact.layout import cell_keys_active
 from .contact.touch import touching
-from .contact.validation import validate_cell_size, validate_margin, validate_particles
+from .contact.validation import (
+    validate_cell_size,
+    validate_margin,
+    validate_particles,
+    validate_real,
+)
 from .insertion import Insertion
 from .observables import (
     ContactForces,
@@ -394,6 +399,8 @@ class Simulation:
                 raise ValueError("a simulation with no particles needs a box (lo, hi)")
             box = ((x - r[:, None]).min(axis=0), (x + r[:, None]).max(axis=0))
         self.box = Box.make(box, walls)
+        if np.asarray(gravity).dtype.kind not in "iuf":  # not strings or booleans
+            raise ValueError(f"gravity must be a finite 3-vector of numbers, got {gravity!r}")
         g = np.asarray(gravity, dtype=np.float64)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be a finite 3-vector, got {gravity!r}")
@@ -411,7 +418,7 @@ class Simulation:
                              "skin given")
         skin = validate_margin(DEFAULT_SKIN_FRACTION * float(expected_r.max()) if skin is None
                                else skin, "skin")
-        max_overlap = float(max_overlap)
+        max_overlap = validate_real(max_overlap, "max_overlap")
         if not (0.0 < max_overlap < 1.0):
             raise ValueError(f"max_overlap must lie in (0, 1), got {max_overlap!r}")
         if isinstance(reorder_every, bool) or not (isinstance(reorder_every, (int, np.integer))
@@ -427,7 +434,7 @@ class Simulation:
             dt = default_time_step(model, expected_r,
                                    sphere_mass(expected_r, self._densities[expected_types]),
                                    expected_types, materials)
-        dt = float(dt)
+        dt = validate_real(dt, "dt")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
 

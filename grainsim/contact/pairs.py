@@ -11,6 +11,7 @@ into the canonical, sorted :class:`Contacts`.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -55,8 +56,25 @@ class Contacts:
         return int(self.offsets.shape[0] - 1)
 
     def partners(self, i: int) -> np.ndarray:
-        """Partners ``j > i`` of particle ``i``, ascending."""
-        return self.pairs[self.offsets[i]:self.offsets[i + 1], 1]
+        """Partners ``j > i`` of particle ``i``, ascending, shape (k,) int64.
+
+        ``i`` follows Python's convention: ``-1`` is the last particle.
+
+        Raises
+        ------
+        IndexError
+            When ``i`` is outside ``[-N, N)``.
+        TypeError
+            When ``i`` is not an integer.
+        """
+        n = self.n_particles
+        if isinstance(i, (bool, np.bool_)):
+            raise TypeError(f"particle index must be an integer, got {i!r}")
+        k = operator.index(i)  # TypeError for floats and other non-integers
+        if not -n <= k < n:
+            raise IndexError(f"particle index {i} is out of range for {n} particles")
+        k %= n
+        return self.pairs[self.offsets[k]:self.offsets[k + 1], 1]
 
     def counts(self) -> np.ndarray:
         """Number of contacts of every particle, shape (N,) (both ends counted)."""

@@ -149,7 +149,8 @@ def bounding_box(positions):
 
 
 def _as_real_scalar(value: Any, name: str) -> float:
-    if isinstance(value, (bool, np.bool_)):
+    # float() would also take "1.0" and True: neither is a number here.
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     try:
         result = float(value)
@@ -158,6 +159,11 @@ def _as_real_scalar(value: Any, name: str) -> float:
     if np.ndim(value) != 0:
         raise ValueError(f"{name} must be a scalar, got {value!r}")
     return result
+
+
+def validate_real(value: Any, name: str) -> float:
+    """``value`` as a float: a real scalar, not a boolean or a string such as ``"1.0"``."""
+    return _as_real_scalar(value, name)
 
 
 def validate_margin(margin: Any, name: str = "margin") -> float:

@@ -32,6 +32,7 @@ Examples
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 from collections.abc import Callable
@@ -52,8 +53,10 @@ from ..physics.materials import Material
 from ..simulation import Simulation
 from .errors import SceneError
 from .files import atomic_path
+from .npz import read_npz
 from .particles_file import ParticleData
 from .scene import Scene, scene_from_config
+from .scene_schema import SceneContext, key_lines, validate_config
 
 __all__ = ["Checkpoint", "CheckpointWriter", "save_checkpoint", "load_checkpoint",
            "read_checkpoint", "CHECKPOINT_FORMAT"]
@@ -156,39 +159,82 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
     Raises
     ------
     SceneError
-        When the file is missing, not a grainsim checkpoint, of another
-        format, or holds a state the simulation refuses (naming the key).
+        Naming the file: missing, not a ``.npz`` archive (a scene file or CSV
+        given by mistake), not a grainsim checkpoint, of another format, a
+        damaged ``meta`` entry, or a state the simulation refuses (naming the
+        key).
     """
     path = Path(path)
     if not path.is_file():
         raise SceneError("checkpoint not found", path=path)
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            data = {name: archive[name] for name in archive.files}
-    except Exception as error:  # a truncated or foreign file: numpy raises several types
-        raise SceneError(f"not a readable checkpoint: {error}", path=path) from None
-    if "meta" not in data:
-        raise SceneError("not a grainsim checkpoint (no 'meta' entry)", path=path)
-    meta = json.loads(str(data["meta"]))
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise SceneError(f"checkpoint format {meta.get('format')!r}, this grainsim reads "
-                         f"{CHECKPOINT_FORMAT}", path=path)
+    data = read_npz(path, "grainsim checkpoint (.npz)",
+                    text_hint="; a scene file is run with 'grainsim run SCENE', without "
+                              "--resume")
+    meta = _read_meta(data, path)
     state: dict[str, Any] = dict(meta["state"])
     state.update({k[len("state_"):]: v for k, v in data.items() if k.startswith("state_")})
     try:
         sim = Simulation.from_state_dict(state, **_config_from_json(meta["config"]))
-    except (KeyError, TypeError, ValueError) as error:
-        raise SceneError(f"the checkpoint's state is refused: {error}", path=path) from None
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as error:
+        raise SceneError(f"the checkpoint's state is refused: {_what(error)}",
+                         path=path) from None
     scene = None
-    if meta.get("scene_toml") is not None:
+    if meta["scene_toml"] is not None:
+        missing = [k for k in ("initial_positions", "initial_radii") if k not in data]
+        if missing:
+            raise SceneError(f"the checkpoint has a scene but no {missing[0]!r} entry",
+                             path=path)
         particles = ParticleData(
             positions=data["initial_positions"], radii=data["initial_radii"],
             velocities=data.get("initial_velocities"),
             angular_velocities=data.get("initial_angular_velocities"),
             types=data.get("initial_types"))
         config = _scene_config(meta["scene_toml"], path)
-        scene = scene_from_config(config, particles, meta.get("scene_path"))
-    return Checkpoint(sim, scene, meta.get("runner", {}), path)
+        scene = scene_from_config(config, particles, meta["scene_path"])
+    return Checkpoint(sim, scene, meta["runner"], path)
+
+
+def _what(error: Exception) -> str:
+    """An error's message; a ``KeyError`` says which entry is missing."""
+    if isinstance(error, KeyError):
+        return f"missing entry {error.args[0]!r}" if error.args else "missing entry"
+    return str(error) or type(error).__name__
+
+
+#: Entries of a checkpoint's ``meta`` and the JSON types they must have.
+_META_TYPES: dict[str, tuple[type, ...]] = {
+    "state": (dict,), "config": (dict,), "runner": (dict,), "scene_toml": (str, type(None)),
+    "scene_path": (str, type(None))}
+
+
+def _read_meta(data: dict[str, np.ndarray], path: Path) -> dict[str, Any]:
+    """The checkpoint's ``meta`` entry (JSON), checked: SceneError naming what is wrong."""
+    if "meta" not in data:
+        raise SceneError("not a grainsim checkpoint (no 'meta' entry)", path=path)
+    entry = data["meta"]
+    if entry.ndim != 0 or entry.dtype.kind not in "US":
+        raise SceneError(f"its 'meta' entry is not text (shape {entry.shape}, dtype "
+                         f"{entry.dtype}): not a grainsim checkpoint", path=path)
+    try:
+        meta = json.loads(str(entry))
+    except ValueError as error:
+        raise SceneError(f"its 'meta' entry is not valid JSON ({error})", path=path) from None
+    if not isinstance(meta, dict):
+        raise SceneError(f"its 'meta' entry is not a JSON object but {type(meta).__name__}",
+                         path=path)
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise SceneError(f"checkpoint format {meta.get('format')!r}, this grainsim reads "
+                         f"{CHECKPOINT_FORMAT}", path=path)
+    meta.setdefault("runner", {})
+    meta.setdefault("scene_toml", None)
+    meta.setdefault("scene_path", None)
+    for key, types in _META_TYPES.items():
+        if key not in meta:
+            raise SceneError(f"its 'meta' entry has no {key!r}", path=path, key=f"meta.{key}")
+        if not isinstance(meta[key], types):
+            raise SceneError(f"meta.{key} must be {' or '.join(t.__name__ for t in types)}, "
+                             f"got {type(meta[key]).__name__}", path=path, key=f"meta.{key}")
+    return meta
 
 
 def load_checkpoint(path: str | Path) -> Simulation:
@@ -203,11 +249,21 @@ def load_checkpoint(path: str | Path) -> Simulation:
 
 
 def _scene_config(text: str, path: Path) -> dict:
-    """The config of a checkpoint's scene text (validated when first read)."""
-    config = tomllib.loads(text)
-    if "particles" not in config or "file" not in config["particles"] and \
-            "count" not in config["particles"]:
-        raise SceneError("checkpoint scene has no particles table", path=path)
+    """The config of a checkpoint's scene text, checked against the scene schema again.
+
+    The config returned is the stored one (written with every default
+    explicit); checking it again turns a damaged or hand-made entry into a
+    SceneError here rather than a traceback later.
+    """
+    try:
+        config = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SceneError(f"the checkpoint's scene is not valid TOML: {error}",
+                         path=path) from None
+    try:
+        validate_config(SceneContext(None, key_lines(text)), copy.deepcopy(config))
+    except SceneError as error:
+        raise SceneError(f"the checkpoint's scene is refused: {error}", path=path) from None
     return config
 
 

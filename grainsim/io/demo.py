@@ -17,7 +17,7 @@ __all__ = ["DEMO_SCENE", "run_demo", "DEFAULT_DEMO_DIRECTORY"]
 
 DEFAULT_DEMO_DIRECTORY = "grainsim-demo"
 
-#: The demo scene (written to ``scene.toml`` in the output folder).
+#: The demo scene (written to ``scene.used.toml`` in the output folder).
 DEMO_SCENE = """\
 # grainsim demo: 1,000 glass beads poured into an open-top box.
 [box]
@@ -58,8 +58,12 @@ every = 5000
 
 
 def run_demo(directory: str | Path | None = None, *, quiet: bool = False,
-             stream: TextIO | None = None) -> RunResult:
-    """Run the demo scene, writing into ``directory`` (default ``./grainsim-demo``)."""
+             stream: TextIO | None = None, overwrite: bool = False) -> RunResult:
+    """Run the demo scene, writing into ``directory`` (default ``./grainsim-demo``).
+
+    The folder is claimed like :func:`grainsim.io.run_scene`'s: a previous
+    demo's outputs there are refused unless ``overwrite``.
+    """
     out = Path(directory if directory is not None else DEFAULT_DEMO_DIRECTORY)
     scene = parse_scene(DEMO_SCENE, path=Path("demo.toml"))
-    return run_scene(scene, directory=out, quiet=quiet, stream=stream)
+    return run_scene(scene, directory=out, quiet=quiet, stream=stream, overwrite=overwrite)

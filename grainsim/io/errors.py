@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["SceneError"]
+__all__ = ["SceneError", "not_utf8"]
 
 
 class SceneError(ValueError):
@@ -34,3 +34,12 @@ class SceneError(ValueError):
             where = f"{self.path}:{line}: " if line is not None else f"{self.path}: "
         what = f"{key}: " if key else ""
         super().__init__(f"{where}{what}{message}")
+
+
+def not_utf8(path: Path, error: UnicodeDecodeError) -> str:
+    """Where a file stops being UTF-8 text, for a message: line and byte."""
+    with open(path, "rb") as handle:
+        raw = handle.read(error.start + 1)
+    line = raw[:error.start].count(b"\n") + 1
+    return (f"line {line}: not UTF-8 text (byte 0x{raw[error.start]:02x} at offset "
+            f"{error.start}); save the file as UTF-8")

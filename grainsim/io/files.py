@@ -9,6 +9,7 @@ destination, so a reader sees either the previous file or the new one.
 from __future__ import annotations
 
 import os
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,8 +35,10 @@ def _fsync(path: Path, directory: bool = False) -> None:
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path to write; on success it replaces ``path`` atomically.
 
-    The temporary file is ``.<stem>.tmp<suffix>`` beside ``path`` (the suffix
-    is kept, so writers that pick a format by extension still work).  It is
+    The temporary file is ``.<stem>.<pid>-<random>.tmp<suffix>`` beside
+    ``path``: unique to this process and call, so two writers of the same
+    file never share it, and the suffix is kept, so writers that pick a
+    format by extension still work.  It is
     fsynced, renamed over ``path`` and the folder fsynced.  When the body
     raises, the temporary file is removed and ``path`` is left as it was.
 
@@ -50,8 +53,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    tmp.unlink(missing_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
     try:
         yield tmp
         _fsync(tmp)

@@ -13,8 +13,9 @@ column                    unit       required
                                      scene's ``physics.types`` (default 0)
 ========================  =========  ==========================================
 
-- **CSV**: a header line naming the columns (any order), then one particle per
-  line; lines starting with ``#`` and blank lines are ignored.  Numbers are read
+- **CSV**: UTF-8 text (a leading byte-order mark, as spreadsheet programs
+  write it, is accepted), a header line naming the columns (any order), then
+  one particle per line; lines starting with ``#`` and blank lines are ignored.  Numbers are read
   with Python's ``float`` (17 significant digits round-trip exactly; this is
   what :func:`save_particles` writes).
 - **NPZ** (``numpy.savez``): one 1-D array per column, all of the same length.
@@ -27,12 +28,14 @@ file, the column and (for CSV) the line.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import SceneError, not_utf8
+from .npz import read_npz
 
 __all__ = ["ParticleData", "load_particles", "save_particles", "REQUIRED_COLUMNS",
            "OPTIONAL_COLUMNS"]
@@ -149,27 +152,31 @@ def _load_csv(path: Path) -> ParticleData:
     header_line = 0
     values: list[list[float]] = []
     lines: list[int] = []
-    with open(path, newline="", encoding="utf-8") as handle:
-        for line_number, row in enumerate(csv.reader(handle), start=1):
-            if not row or all(not cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
-                continue
-            cells = [cell.strip() for cell in row]
-            if header is None:
-                header, header_line = cells, line_number
-                _check_columns(header, path, header_line)
-                continue
-            if len(cells) != len(header):
-                raise SceneError(f"{len(cells)} values for {len(header)} columns {header}",
-                                 path=path, line=line_number)
-            parsed = []
-            for name, cell in zip(header, cells):
-                try:
-                    parsed.append(float(cell))
-                except ValueError:
-                    raise SceneError(f"{cell!r} is not a number", path=path, line=line_number,
-                                     key=name) from None
-            values.append(parsed)
-            lines.append(line_number)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise SceneError(not_utf8(path, error), path=path) from None
+    text = text.removeprefix("\ufeff")  # a byte-order mark is no part of the first column
+    for line_number, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1):
+        if not row or all(not cell.strip() for cell in row) or row[0].lstrip().startswith("#"):
+            continue
+        cells = [cell.strip() for cell in row]
+        if header is None:
+            header, header_line = cells, line_number
+            _check_columns(header, path, header_line)
+            continue
+        if len(cells) != len(header):
+            raise SceneError(f"{len(cells)} values for {len(header)} columns {header}",
+                             path=path, line=line_number)
+        parsed = []
+        for name, cell in zip(header, cells):
+            try:
+                parsed.append(float(cell))
+            except ValueError:
+                raise SceneError(f"{cell!r} is not a number", path=path, line=line_number,
+                                 key=name) from None
+        values.append(parsed)
+        lines.append(line_number)
     if header is None:
         raise SceneError(f"empty particle file: expected a header line with columns "
                          f"{list(REQUIRED_COLUMNS)}", path=path)
@@ -179,26 +186,22 @@ def _load_csv(path: Path) -> ParticleData:
 
 
 def _load_npz(path: Path) -> ParticleData:
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except Exception as error:  # numpy raises several types for a corrupt archive
-        raise SceneError(f"cannot read NPZ archive: {error}", path=path) from None
-    with archive:
-        names = list(archive.files)
-        _check_columns(names, path, None)
-        columns: dict[str, np.ndarray] = {}
-        length = None
-        for name in names:
-            array = archive[name]
-            if array.ndim != 1 or array.dtype.kind not in "iuf":
-                raise SceneError(f"must be a 1-D numeric array, got shape {array.shape} "
-                                 f"dtype {array.dtype}", path=path, key=name)
-            if length is None:
-                length = array.shape[0]
-            elif array.shape[0] != length:
-                raise SceneError(f"has {array.shape[0]} rows, column {names[0]!r} has "
-                                 f"{length}", path=path, key=name)
-            columns[name] = array.astype(np.float64)
+    archive = read_npz(path, "particle file (.npz)")
+    names = list(archive)
+    _check_columns(names, path, None)
+    columns: dict[str, np.ndarray] = {}
+    length = None
+    for name in names:
+        array = archive[name]
+        if array.ndim != 1 or array.dtype.kind not in "iuf":
+            raise SceneError(f"must be a 1-D numeric array, got shape {array.shape} "
+                             f"dtype {array.dtype}", path=path, key=name)
+        if length is None:
+            length = array.shape[0]
+        elif array.shape[0] != length:
+            raise SceneError(f"has {array.shape[0]} rows, column {names[0]!r} has "
+                             f"{length}", path=path, key=name)
+        columns[name] = array.astype(np.float64)
     return _assemble(columns, path, None)
 
 

@@ -8,7 +8,8 @@ writers attached to the simulation (:class:`~grainsim.VTKWriter`,
 module owns only what is its own: running in chunks, signals and the progress
 bar.  In the output folder:
 
-- ``scene.toml``: the scene as run, every default explicit;
+- ``scene.used.toml``: the scene as run, every default explicit (a name of
+  its own, so that ``--out`` beside the user's ``scene.toml`` never replaces it);
 - ``particles_<step>.vtu``, ``particles.pvd`` (and ``contacts_*``) for ParaView;
 - ``log.csv``: the run log (:mod:`grainsim.io.log`);
 - ``checkpoint.npz``: the last checkpoint (:mod:`grainsim.io.checkpoint`);
@@ -22,10 +23,19 @@ checkpoint.  Every file is complete on disk at all times (atomic renames, a
 log flushed per row), so whatever stops the run, the outputs so far and the
 last checkpoint stay readable, and a resumed run writes exactly the outputs
 the uninterrupted run would have.
+
+The output folder is claimed first (:mod:`grainsim.io.output_folder`): created,
+locked against a second run, and refused when it holds a previous run's
+outputs unless ``overwrite`` (delete them first) or resuming in place.  A
+resumed run writes into the checkpoint's own folder by default; into another
+folder, it first copies the frames the ``.pvd`` index lists, so every
+``.pvd`` lists only files that exist beside it.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import signal
 import sys
 import threading
@@ -43,16 +53,26 @@ from ..threads import threads as thread_count
 from ..triggers import Periodic
 from .checkpoint import CheckpointWriter, read_checkpoint
 from .errors import SceneError
+from .files import atomic_path
 from .log import LogWriter, timing_summary
+from .output_folder import OutputFolderError, OutputNames, claim_output_folder
 from .scene import Scene, read_scene
 from .vtk import VTKWriter
 
-__all__ = ["Runner", "RunResult", "run_scene", "resume_run", "CHECKPOINT_NAME", "LOG_NAME"]
+__all__ = ["Runner", "RunResult", "run_scene", "resume_run", "CHECKPOINT_NAME", "LOG_NAME",
+           "RUN_OUTPUTS", "SCENE_NAME"]
 
 CHECKPOINT_NAME = "checkpoint.npz"
 LOG_NAME = "log.csv"
 SUMMARY_NAME = "summary.txt"
-SCENE_NAME = "scene.toml"
+SCENE_NAME = "scene.used.toml"
+#: VTK series a run writes: ``<kind>_<step>.vtu`` files and ``<kind>.pvd``.
+VTK_KINDS = ("particles", "contacts")
+#: Every file a run writes into its output folder (what is "in the way" of a new run).
+RUN_OUTPUTS = OutputNames(
+    names=(SCENE_NAME, LOG_NAME, CHECKPOINT_NAME, SUMMARY_NAME,
+           *(f"{kind}.pvd" for kind in VTK_KINDS)),
+    patterns=tuple(f"{kind}_*.vtu" for kind in VTK_KINDS))
 #: Target wall-clock seconds between two checks for interrupts / progress updates.
 _CHUNK_SECONDS = 0.2
 
@@ -105,15 +125,28 @@ class Runner:
         standard output).
     resume_state : dict, optional
         A checkpoint's runner state (outputs so far, log text).
+    folder_mode : {"new", "overwrite", "continue"}
+        What :func:`~grainsim.io.output_folder.claim_output_folder` does with
+        a previous run's outputs in ``directory``: refuse (default), delete
+        them first, or keep them (resuming in place).
+    frames_from : Path, optional
+        Resuming into another folder: the folder holding the ``.vtu`` frames
+        the resumed index lists; they are copied into ``directory``.
+    inputs : iterable of Path, optional
+        Input files (scene, particle file) no output may replace.
     """
 
     def __init__(self, scene: Scene, simulation: Simulation, directory: str | Path, *,
                  checkpoint_every: int | None = None, quiet: bool = False,
-                 stream: TextIO | None = None, resume_state: dict[str, Any] | None = None
-                 ) -> None:
+                 stream: TextIO | None = None, resume_state: dict[str, Any] | None = None,
+                 folder_mode: str = "new", frames_from: str | Path | None = None,
+                 inputs: tuple[Path | None, ...] = ()) -> None:
         self.scene = scene
         self.sim = simulation
         self.directory = Path(directory).resolve()
+        self.folder_mode = folder_mode
+        self.frames_from = Path(frames_from).resolve() if frames_from is not None else None
+        self.inputs = tuple(inputs)
         self.quiet = quiet
         self.stream = stream
         dt = simulation.dt
@@ -186,23 +219,64 @@ class Runner:
     def run(self, stop_at: int | None = None) -> RunResult:
         """Run to the scene's last step (or to ``stop_at``, as if interrupted there).
 
+        The output folder is claimed (created, locked, checked) first and
+        unlocked at the end, however the run ends.
+
         Raises
         ------
+        OutputFolderError
+            When the folder cannot be used (before anything is written).
         grainsim.SimulationError
             When a step fails; outputs so far and the last checkpoint remain.
         grainsim.WriterError
             When an output fails; likewise.
         """
+        checkpoint = self.directory / CHECKPOINT_NAME
+        resume = f", continue that run with --resume {checkpoint}" if checkpoint.exists() \
+            else ""
+        with claim_output_folder(self.directory, RUN_OUTPUTS, mode=self.folder_mode,
+                                 inputs=self.inputs,
+                                 advice=f"pass --overwrite (overwrite=True) to replace them"
+                                        f"{resume}, or choose another output folder"):
+            return self._run(stop_at)
+
+    def _vtk_kinds(self) -> list[str]:
+        return [VTK_KINDS[0]] + ([VTK_KINDS[1]] if self.vtk is not None and self.vtk.contacts
+                                 else [])
+
+    def _frames_so_far(self, start_step: int) -> list[tuple[float, int]]:
+        """The resumed index's frames up to ``start_step`` whose files are in the folder.
+
+        Resuming into another folder, the frames are first linked (or copied)
+        from :attr:`frames_from`; frames missing from both are left out of the
+        index, so that it lists only files beside it.
+        """
+        assert self.vtk is not None
+        kept = []
+        for time_, step in self.vtk.entries:
+            if step > start_step:
+                continue
+            names = [self.vtk.file_name(kind, step) for kind in self._vtk_kinds()]
+            if self.frames_from is not None and self.frames_from != self.directory:
+                for name in names:
+                    _carry(self.frames_from / name, self.directory / name)
+            if all((self.directory / name).is_file() for name in names):
+                kept.append((time_, step))
+        return kept
+
+    def _run(self, stop_at: int | None) -> RunResult:
         sim = self.sim
-        self.directory.mkdir(parents=True, exist_ok=True)
-        (self.directory / SCENE_NAME).write_text(self.scene.to_toml(), encoding="utf-8")
+        with atomic_path(self.directory / SCENE_NAME) as tmp:
+            tmp.write_text(self.scene.to_toml(), encoding="utf-8")
         start_step = sim.step_count
         target = self.total_steps if stop_at is None else min(stop_at, self.total_steps)
         self.log = LogWriter(self.directory / LOG_NAME,
                              existing=self.resume_state.get("log") if start_step > 0 else None)
         self.log.open(sim)
         if self.vtk is not None:
-            self.vtk.entries = [e for e in self.vtk.entries if e[1] <= start_step]
+            self.vtk.entries = self._frames_so_far(start_step)
+            if start_step > 0:
+                self.vtk.write_indices()
         writers = self._writers()
         phase_start = dict(sim.timings)
         previous: dict[int, Any] = {}
@@ -256,7 +330,8 @@ class Runner:
             threads=numba.get_num_threads(),
             phase_seconds={p: sim.timings.get(p, 0.0) - phase_start.get(p, 0.0) for p in PHASES},
             counters=self._counters())
-        (self.directory / SUMMARY_NAME).write_text(summary, encoding="utf-8")
+        with atomic_path(self.directory / SUMMARY_NAME) as tmp:
+            tmp.write_text(summary, encoding="utf-8")
         if not self.quiet:
             print("\n" + summary, end="", file=self.stream or sys.stdout)
         return RunResult(status, sim.step_count, steps_run, self.directory,
@@ -271,6 +346,17 @@ class Runner:
                 "Contacts": len(pairs),
                 "Coordination": f"{sim.coordination_number():.4g}",
                 "Particles left": sim.left}
+
+
+def _carry(source: Path, target: Path) -> None:
+    """Put ``source`` at ``target`` (a hard link, else a copy; atomic), if it exists."""
+    if not source.is_file() or target.exists():
+        return
+    try:
+        os.link(source, target)
+    except OSError:  # another file system, or no hard links there
+        with atomic_path(target) as tmp:
+            shutil.copyfile(source, tmp)
 
 
 class _BeforeLast(Periodic):
@@ -290,10 +376,16 @@ def _scene_threads(threads: int | None, scene: Scene) -> int | None:
     return min(int(threads), max_threads()) if threads else None
 
 
+def _scene_inputs(scene: Scene) -> tuple[Path | None, ...]:
+    """The files a scene was read from: no output may replace them."""
+    particles = scene.config.get("particles", {}).get("file")
+    return (scene.path, Path(particles) if particles else None)
+
+
 def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
               checkpoint_every: int | None = None, quiet: bool = False,
               threads: int | None = None, stop_at: int | None = None,
-              stream: TextIO | None = None) -> RunResult:
+              stream: TextIO | None = None, overwrite: bool = False) -> RunResult:
     """Run a scene from step 0 with its outputs (what ``grainsim run SCENE`` does).
 
     Parameters
@@ -312,6 +404,9 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
         Stop after this step as an interrupt would (checkpoint written).
     stream : file, optional
         Where the progress bar and summary go.
+    overwrite : bool
+        Delete a previous run's outputs in the folder first; by default such
+        a folder is refused (``grainsim run --overwrite``).
 
     Returns
     -------
@@ -321,6 +416,9 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
     ------
     SceneError
         For a bad scene, before anything runs.
+    OutputFolderError
+        When the output folder is a file, not writable, in use by another run,
+        or holds a previous run's outputs (and not ``overwrite``).
     SimulationError
         When a step fails.
     """
@@ -329,7 +427,8 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
     sim = scene.build_simulation()
     out = Path(directory) if directory is not None else scene.output_directory
     runner = Runner(scene, sim, out, checkpoint_every=checkpoint_every, quiet=quiet,
-                    stream=stream)
+                    stream=stream, folder_mode="overwrite" if overwrite else "new",
+                    inputs=_scene_inputs(scene))
     with thread_count(_scene_threads(threads, scene)):
         return runner.run(stop_at=stop_at)
 
@@ -337,24 +436,51 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
 def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
                checkpoint_every: int | None = None, quiet: bool = False,
                threads: int | None = None, stop_at: int | None = None,
-               stream: TextIO | None = None) -> RunResult:
+               stream: TextIO | None = None, overwrite: bool = False) -> RunResult:
     """Continue a run from a checkpoint (``grainsim run --resume CHECKPOINT``).
 
     The trajectory and every output are identical to the bit to those of the
-    uninterrupted run.  Parameters as :func:`run_scene`; ``directory`` defaults
-    to the folder the checkpoint's run wrote to.
+    uninterrupted run.  Parameters as :func:`run_scene`.  ``directory``
+    defaults to the checkpoint's own folder, wherever it was moved (the run
+    continues there, beside its earlier outputs).  Another ``directory`` is a
+    new output folder, checked like :func:`run_scene`'s (``overwrite``
+    applies to it); the frames listed so far are linked or copied into it.
+
+    Raises
+    ------
+    SceneError
+        For a file that is not a grainsim checkpoint of a scene.
+    OutputFolderError
+        As :func:`run_scene`; also when resuming in place would replace a
+        ``checkpoint.npz`` other than the one resumed, or with ``overwrite``
+        in place (it would delete the run being resumed).
     """
     loaded = read_checkpoint(checkpoint)
     if loaded.scene is None:
         raise SceneError("this checkpoint holds no scene (saved from Python); continue it "
                          "with grainsim.load_checkpoint", path=loaded.path)
     state = loaded.runner
-    out = Path(directory) if directory is not None else Path(
-        state.get("directory") or Path(checkpoint).resolve().parent)
+    source = Path(checkpoint).resolve().parent
+    out = Path(directory) if directory is not None else source
+    if out.resolve() == source:
+        if overwrite:
+            raise OutputFolderError(f"overwrite would delete the run being resumed in {out}; "
+                                    f"resume in place without it, or give another output "
+                                    f"folder", out)
+        own = source / CHECKPOINT_NAME
+        if own.exists() and not own.samefile(checkpoint):
+            raise OutputFolderError(
+                f"{own} is another checkpoint, which resuming {checkpoint} in its folder "
+                f"would replace; resume from {own}, or give another output folder", out,
+                [CHECKPOINT_NAME])
+        mode = "continue"
+    else:
+        mode = "overwrite" if overwrite else "new"
     if checkpoint_every is None and "checkpoint_every" in state:
         checkpoint_every = int(state["checkpoint_every"])
     runner = Runner(loaded.scene, loaded.simulation, out, checkpoint_every=checkpoint_every,
-                    quiet=quiet, stream=stream, resume_state=state)
+                    quiet=quiet, stream=stream, resume_state=state, folder_mode=mode,
+                    frames_from=source)
     with thread_count(_scene_threads(threads, loaded.scene)):
         return runner.run(stop_at=stop_at)
 

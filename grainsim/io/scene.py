@@ -67,8 +67,10 @@ or generated:
     Default ``"auto"``.
     ``threads`` : Numba threads, 0 for all.  Default 0.
 ``[output]``
-    ``directory`` : where outputs go, relative to the current folder.
-    Default ``"<scene file stem>-out"``.
+    ``directory`` : where outputs go, relative to the current folder; not
+    empty (``"."`` is the current folder).  Default ``"<scene file stem>-out"``.
+    A folder holding a previous run's outputs is refused unless ``grainsim
+    run --overwrite`` (:mod:`grainsim.io.output_folder`).
     ``[output.vtk]`` : ``every`` (steps) or ``interval`` (s); ``contacts``
     (bool, also write the contact network; default false).  No VTK output
     without this table.
@@ -115,7 +117,7 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 from ..physics import Material
 from ..simulation import Simulation
-from .errors import SceneError
+from .errors import SceneError, not_utf8
 from .particles_file import ParticleData
 from .scene_particles import generate_particles, initial_particles
 from .scene_schema import (
@@ -292,7 +294,11 @@ def read_scene(path: str | Path) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise SceneError("scene file not found", path=path)
-    return parse_scene(path.read_text(encoding="utf-8"), path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise SceneError(not_utf8(path, error), path=path) from None
+    return parse_scene(text, path)
 
 
 def load_scene(path: str | Path) -> Simulation:

@@ -402,6 +402,9 @@ def _output(ctx: SceneContext, raw: Any) -> dict:
     stem = ctx.path.stem if ctx.path is not None else "scene"
     out: dict[str, Any] = {"directory": _string(ctx, "output.directory",
                                                 spec.get("directory", f"{stem}-out"))}
+    if not out["directory"].strip():  # "" would be the current folder, unannounced
+        raise ctx.error("output.directory", 'must name a folder (use "." for the current '
+                                            'folder), got an empty string')
     if "vtk" in spec:
         vtk = _interval(ctx, "output.vtk", spec["vtk"], ("contacts",))
         contacts = spec["vtk"].get("contacts", False)

@@ -120,7 +120,7 @@ class VTKWriter:
     Parameters
     ----------
     directory : Path
-        Output folder (created).
+        Output folder (created when the first frame is written).
     contacts : bool
         Also write the contact network.
     step_digits : int
@@ -131,8 +131,7 @@ class VTKWriter:
 
     def __init__(self, directory: str | Path, *, contacts: bool = False, step_digits: int = 8,
                  entries: list[tuple[float, int]] | None = None) -> None:
-        self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.directory = Path(directory)  # created at the first write, not before
         self.contacts = contacts
         self.step_digits = step_digits
         self.entries: list[tuple[float, int]] = list(entries or [])

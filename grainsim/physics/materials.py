@@ -41,6 +41,7 @@ same formulas with ``R* = R_i`` and ``m* = m_i`` (``src/fix_wall_gran.cpp``,
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -50,11 +51,16 @@ __all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution", "so
            "sphere_mass"]
 
 
+def _real(name: str, value: object) -> float:
+    """``value`` as a float; a boolean or a string (``"2500"``) is not a number here."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {type(value).__name__} "
+                         f"{value!r}")
+    return float(value)
+
+
 def _positive_finite(name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    value = _real(name, value)
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
     return value
@@ -100,15 +106,15 @@ class Material:
         set_ = object.__setattr__
         set_(self, "density", _positive_finite("density", self.density))
         set_(self, "youngs_modulus", _positive_finite("youngs_modulus", self.youngs_modulus))
-        nu = float(self.poisson_ratio)
+        nu = _real("poisson_ratio", self.poisson_ratio)
         if not (-1.0 < nu < 0.5):
             raise ValueError(f"poisson_ratio must lie in (-1, 0.5), got {self.poisson_ratio!r}")
         set_(self, "poisson_ratio", nu)
-        e = float(self.restitution)
+        e = _real("restitution", self.restitution)
         if not (0.0 < e <= 1.0):
             raise ValueError(f"restitution must lie in (0, 1], got {self.restitution!r}")
         set_(self, "restitution", e)
-        mu = float(self.friction)
+        mu = _real("friction", self.friction)
         if not (math.isfinite(mu) and mu >= 0.0):
             raise ValueError(f"friction must be finite and >= 0, got {self.friction!r}")
         set_(self, "friction", mu)

@@ -16,10 +16,10 @@ and PNG plots into its output folder.
 """
 
 from .cases import Case, GridVariant, SweepOptions, expand_cases, grid_variants
-from .errors import CaseFailedError, ContactMismatchError
+from .errors import CaseFailedError, ContactMismatchError, SchedulerError
 from .results import COLUMNS
 from .sweep import SweepResult, prepare, run_sweep
 
 __all__ = ["COLUMNS", "Case", "CaseFailedError", "ContactMismatchError", "GridVariant",
-           "SweepOptions", "SweepResult", "expand_cases", "grid_variants", "prepare",
-           "run_sweep"]
+           "SchedulerError", "SweepOptions", "SweepResult", "expand_cases", "grid_variants",
+           "prepare", "run_sweep"]

@@ -14,25 +14,111 @@ works, e.g. one started by ``dask-jobqueue`` on SLURM::
 
 from __future__ import annotations
 
+import logging
+import math
+import socket
 from collections.abc import Callable
+from contextlib import contextmanager
+from typing import Any
 
 from .cases import Case, GridVariant
-from .errors import CaseFailedError
+from .errors import CaseFailedError, SchedulerError
+
+__all__ = ["DEFAULT_SCHEDULER_TIMEOUT", "connect", "run_on_cluster"]
+
+#: Seconds :func:`connect` waits for the scheduler (``--scheduler-timeout``).
+DEFAULT_SCHEDULER_TIMEOUT = 5.0
+#: How to get what ``--scheduler`` needs.
+INSTALL_HINT = "pip install 'grainsim[dask]'"
+
+
+@contextmanager
+def _quiet_distributed():
+    """Keep distributed's own log lines (tracebacks of failed connects) off the terminal."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _tcp_endpoint(address: str) -> tuple[str, int] | None:
+    """(host, port) of a ``tcp://`` (or scheme-less) address; None for other protocols."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme != "tcp":
+        return None
+    host, colon, port = rest.rpartition(":")
+    if not colon or not port.isdigit():
+        raise SchedulerError(f"Dask scheduler address {address!r} has no port; give it as "
+                             f"tcp://HOST:PORT")
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def connect(address: str, timeout: float = DEFAULT_SCHEDULER_TIMEOUT) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address``, checked to answer.
+
+    Run before anything is created: a missing ``distributed`` package or a
+    scheduler that does not answer within ``timeout`` seconds is one
+    :class:`SchedulerError` saying what failed.  A ``tcp://`` address is first
+    tried with a plain socket, so that an unreachable host costs at most
+    ``timeout`` and leaves no half-made client behind.
+
+    Parameters
+    ----------
+    address : str
+        Scheduler address, e.g. ``tcp://10.0.0.1:8786``.
+    timeout : float
+        Seconds to wait for it, > 0.
+
+    Raises
+    ------
+    SchedulerError
+    ValueError
+        For a timeout that is not a positive finite number.
+    """
+    if isinstance(timeout, bool) or not (isinstance(timeout, (int, float))
+                                         and math.isfinite(timeout) and timeout > 0):
+        raise ValueError(f"scheduler timeout must be a positive number of seconds, got "
+                         f"{timeout!r}")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SchedulerError(f"--scheduler needs Dask's 'distributed' package, which is not "
+                             f"installed: {INSTALL_HINT}") from None
+    endpoint = _tcp_endpoint(address)
+    if endpoint is not None:
+        try:
+            socket.create_connection(endpoint, timeout=timeout).close()
+        except OSError as error:
+            reason = "no answer" if isinstance(error, TimeoutError) else \
+                (error.strerror or str(error))
+            raise SchedulerError(f"cannot reach the Dask scheduler at {address} within "
+                                 f"{timeout:g} s: {reason}") from None
+    try:
+        with _quiet_distributed():
+            return Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, ValueError, TypeError) as error:
+        raise SchedulerError(f"cannot connect to the Dask scheduler at {address} within "
+                             f"{timeout:g} s: {error}") from None
 
 
 def _worker_count(client) -> int:
     return max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
 
 
-def run_on_cluster(address: str, cases: list[Case], variants: list[GridVariant], threads: int,
+def run_on_cluster(client: Any, cases: list[Case], variants: list[GridVariant], threads: int,
                    record: Callable[[Case, list[dict]], bool],
                    run: Callable[[Case, list[GridVariant], int], list[dict]]) -> None:
-    """Run ``cases`` on the cluster at ``address``; ``record`` each case's rows as it ends.
+    """Run ``cases`` on the cluster of ``client``; ``record`` each case's rows as it ends.
 
     Parameters
     ----------
-    address : str
-        Scheduler address, e.g. ``tcp://10.0.0.1:8786``.
+    client : distributed.Client
+        From :func:`connect`; left open.
     cases : list of Case
     variants : list of GridVariant
     threads : int
@@ -49,38 +135,37 @@ def run_on_cluster(address: str, cases: list[Case], variants: list[GridVariant],
         After every other case has run, if some cases failed (a killed worker,
         an exception); their ids are named and ``--resume`` reruns them.
     """
-    from distributed import Client, as_completed
+    from distributed import as_completed
 
     failures: list[tuple[Case, BaseException]] = []
-    with Client(address, timeout="30s") as client:
-        queue = list(cases)
-        in_flight = {}
-        completed = as_completed()
+    queue = list(cases)
+    in_flight = {}
+    completed = as_completed()
 
-        def submit_more() -> None:
-            while queue and len(in_flight) < _worker_count(client):
-                case = queue.pop(0)
-                future = client.submit(run, case, variants, threads, pure=False,
-                                       key=f"grainsim-case-{case.case_id}-{case.index}",
-                                       retries=0)
-                in_flight[future] = case
-                completed.add(future)
+    def submit_more() -> None:
+        while queue and len(in_flight) < _worker_count(client):
+            case = queue.pop(0)
+            future = client.submit(run, case, variants, threads, pure=False,
+                                   key=f"grainsim-case-{case.case_id}-{case.index}",
+                                   retries=0)
+            in_flight[future] = case
+            completed.add(future)
 
-        submit_more()
-        try:
-            for future in completed:
-                case = in_flight.pop(future)
-                try:
-                    rows = future.result()
-                except Exception as error:  # noqa: BLE001 - reported below, sweep goes on
-                    failures.append((case, error))
-                else:
-                    if not record(case, rows):
-                        queue.clear()
-                submit_more()
-        finally:
-            for future in in_flight:
-                future.cancel()
+    submit_more()
+    try:
+        for future in completed:
+            case = in_flight.pop(future)
+            try:
+                rows = future.result()
+            except Exception as error:  # noqa: BLE001 - reported below, sweep goes on
+                failures.append((case, error))
+            else:
+                if not record(case, rows):
+                    queue.clear()
+            submit_more()
+    finally:
+        for future in in_flight:
+            future.cancel()
     if failures:
         names = ", ".join(f"{c.case_id} ({type(e).__name__}: {e})" for c, e in failures[:5])
         raise CaseFailedError(f"{len(failures)} case(s) failed on the cluster: {names}; the "

@@ -7,7 +7,7 @@ also importable from :mod:`grainsim.study` and :mod:`grainsim.study.sweep`.
 
 from __future__ import annotations
 
-__all__ = ["CaseFailedError", "ContactMismatchError"]
+__all__ = ["CaseFailedError", "ContactMismatchError", "SchedulerError"]
 
 
 class ContactMismatchError(RuntimeError):
@@ -16,3 +16,7 @@ class ContactMismatchError(RuntimeError):
 
 class CaseFailedError(RuntimeError):
     """A case could not finish (e.g. its Dask worker died); rerun with ``--resume``."""
+
+
+class SchedulerError(RuntimeError):
+    """The Dask scheduler cannot be used: ``distributed`` missing, or no answer in time."""

@@ -17,10 +17,21 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from ..io.files import atomic_path  # noqa: E402
+
 #: Width of one page column (inches); panels are this wide.
 COLUMN_WIDTH = 3.4
 PANEL_HEIGHT = 2.6
 DPI = 200
+#: Every plot this module may write (what ``grainsim compare`` owns in its folder).
+PLOT_FILES = ("time_vs_ratio.png", "tests_per_particle.png", "grid_memory.png", "phases.png",
+              "speedup_heatmap.png")
+
+
+def _save(fig, path: Path) -> None:
+    """Save ``fig`` as ``path`` atomically (a crash never leaves half a PNG)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI)
 STYLE = {"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
          "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.markersize": 4}
 PHASE_NAMES = {"grid_build_s": "grid build", "pair_search_s": "pair search",
@@ -72,7 +83,7 @@ def _versus_ratio(rows, out: Path, name: str, value, ylabel: str, title: str,
             ax.grid(True, which="both", alpha=0.3)
             ax.legend()
         path = out / name
-        fig.savefig(path, dpi=DPI)
+        _save(fig, path)
         plt.close(fig)
     return path
 
@@ -181,7 +192,7 @@ def plot_phases(rows: list[dict], out: Path) -> Path | None:
         fig.suptitle("Share of the time per step by phase (one bar per grid; number above: "
                      "total ns per particle-step)", fontsize=8)
         path = out / "phases.png"
-        fig.savefig(path, dpi=DPI)
+        _save(fig, path)
         plt.close(fig)
     return path
 
@@ -230,7 +241,7 @@ def plot_speedup_heatmap(rows: list[dict], out: Path, slow: str = "center",
             ax.set_title(f"speed-up of {fast} over {slow}: {distribution}")
             fig.colorbar(image, ax=ax, label=f"time({slow}) / time({fast})")
         path = out / "speedup_heatmap.png"
-        fig.savefig(path, dpi=DPI)
+        _save(fig, path)
         plt.close(fig)
     return path
 

@@ -10,9 +10,13 @@ from collections import defaultdict
 from importlib import metadata
 from pathlib import Path
 
+from ..io.files import atomic_path
 from .cases import SweepOptions
 from .placement import placement
 from .plots import write_plots
+
+#: The report's file name in the sweep's folder.
+REPORT_FILE = "report.md"
 
 READING_TEXT = {
     "ratio": "**Reading (a), `ratio`: fixed N and fixed solid fraction.** The box is sized for "
@@ -283,6 +287,7 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         *[f"![{p.stem}]({p.name})" for p in plots],
         "",
     ]
-    path = out / "report.md"
-    path.write_text("\n".join(text))
+    path = out / REPORT_FILE
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(text))
     return path

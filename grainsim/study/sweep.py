@@ -3,17 +3,28 @@
 Cases run one after another in this process by default (so that timings are
 not disturbed), or on a Dask cluster (:mod:`grainsim.study.cluster`).  Rows are
 appended to ``results.csv`` as each case finishes.
+
+The output folder is claimed like a run's (:mod:`grainsim.io.output_folder`):
+locked while the sweep runs, and refused when it holds a previous sweep's
+files unless ``resume`` (continue it) or ``overwrite`` (delete them first).
+``sweep.json`` records the sweep's options; ``resume`` refuses other options
+(naming them), so ``results.csv``, ``report.md`` and ``sweep.json`` always
+describe one sweep, and it never deletes a row: ``results.csv`` is append-only.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
+from ..io.files import atomic_path
+from ..io.output_folder import OutputFolderError, OutputNames, claim_output_folder
 from .cases import (
     Case,
     GridVariant,
@@ -29,10 +40,21 @@ from .measure import run_case
 from .results import append_rows, parse_row, read_rows
 
 __all__ = ["OPTIONS_FILE", "RESULTS_FILE", "CaseFailedError", "ContactMismatchError",
-           "SweepResult", "prepare", "run_sweep"]
+           "SweepResult", "compare_outputs", "option_differences", "prepare", "run_sweep"]
 
 RESULTS_FILE = "results.csv"
 OPTIONS_FILE = "sweep.json"
+
+
+def compare_outputs() -> OutputNames:
+    """Every file a sweep writes into its folder (what is "in the way" of a new sweep).
+
+    A function, so that importing the study does not import matplotlib.
+    """
+    from .plots import PLOT_FILES
+    from .report import REPORT_FILE
+
+    return OutputNames(names=(RESULTS_FILE, OPTIONS_FILE, REPORT_FILE, *PLOT_FILES))
 
 
 @dataclass
@@ -71,16 +93,77 @@ def prepare(options: SweepOptions) -> tuple[list[Case], list[GridVariant]]:
 
 
 def _finished(rows: list[dict], labels: list[str]) -> set[str]:
-    """Case ids with a matching row for every grid label."""
+    """Case ids with a row for every grid label (those whose grids disagreed included:
+    their rows stay, and the sweep reports them again rather than running them over)."""
     seen: dict[str, set[str]] = {}
     for row in rows:
-        if row["contacts_match"] == "True":
-            seen.setdefault(row["case_id"], set()).add(row["grid_label"])
+        seen.setdefault(row["case_id"], set()).add(row["grid_label"])
     return {case_id for case_id, have in seen.items() if have >= set(labels)}
 
 
+def _comparable(options: dict[str, Any]) -> dict[str, Any]:
+    """Options as stored in ``sweep.json``, normalised so that equal sweeps compare equal.
+
+    The radii lists are sets (their order makes no case), and an unset solid
+    fraction is the scene's default.
+    """
+    out = json.loads(json.dumps(options))
+    for name in ("rmin", "rmax"):
+        if isinstance(out.get(name), list):
+            out[name] = sorted(set(out[name]))
+    if out.get("solid_fraction") is None and "scene" in out:
+        try:
+            out["solid_fraction"] = SweepOptions(scene=out["scene"]).resolved_solid_fraction()
+        except TypeError:
+            pass
+    return out
+
+
+def option_differences(stored: dict[str, Any], options: SweepOptions) -> list[str]:
+    """``name: stored -> now`` for each option of ``options`` that differs from ``stored``.
+
+    Parameters
+    ----------
+    stored : dict
+        The options of ``sweep.json``.
+    options : SweepOptions
+    """
+    was, now = _comparable(stored), _comparable(asdict(options))
+    missing = object()
+    return [f"{name} {was.get(name, missing)!r} -> {now.get(name, missing)!r}".replace(
+            repr(missing), "(none)")
+            for name in sorted(set(was) | set(now)) if was.get(name, missing) !=
+            now.get(name, missing)]
+
+
+def _check_resumable(out: Path, options: SweepOptions) -> None:
+    """Refuse to resume the sweep in ``out`` with options other than its own."""
+    stored_path = out / OPTIONS_FILE
+    results = out / RESULTS_FILE
+    if not stored_path.exists():
+        if results.exists() and read_rows(results):
+            raise OutputFolderError(f"{results} has no {OPTIONS_FILE} beside it, so --resume "
+                                    f"cannot check that it is this sweep; choose another "
+                                    f"--out folder", out, [RESULTS_FILE])
+        return
+    try:
+        stored = json.loads(stored_path.read_text(encoding="utf-8"))
+        if not isinstance(stored, dict):
+            raise ValueError("not a JSON object")
+    except (ValueError, UnicodeDecodeError) as error:
+        raise OutputFolderError(f"{stored_path} is not a sweep's options ({error}); choose "
+                                f"another --out folder", out, [OPTIONS_FILE]) from None
+    differ = option_differences(stored, options)
+    if differ:
+        raise OutputFolderError(
+            f"--resume: the sweep in {out} was run with other options ({'; '.join(differ)}); "
+            f"resume it with its own options (see {stored_path}), or choose another --out "
+            f"folder", out, [OPTIONS_FILE])
+
+
 def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
-              scheduler: str | None = None, progress: bool = True,
+              overwrite: bool = False, scheduler: str | None = None,
+              scheduler_timeout: float | None = None, progress: bool = True,
               report: bool = True,
               run: Callable[[Case, list[GridVariant], int], list[dict]] = run_case
               ) -> SweepResult:
@@ -90,12 +173,20 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
     ----------
     options : SweepOptions
     out : path
-        Output folder; created if missing.  It must not hold a ``results.csv``
-        unless ``resume`` is True.
+        Output folder; created if missing, locked while the sweep runs.  It
+        must not hold a previous sweep's files unless ``resume`` or
+        ``overwrite``.
     resume : bool
-        Keep the finished cases of ``out/results.csv`` and run only the others.
+        Keep the finished cases of ``out/results.csv`` and run only the
+        others; the options must be those of ``out/sweep.json``.
+    overwrite : bool
+        Delete a previous sweep's files in ``out`` first.
     scheduler : str, optional
         Address of a Dask distributed scheduler; cases then run on its workers.
+        It is reached before anything is created.
+    scheduler_timeout : float, optional
+        Seconds to wait for the scheduler (default
+        :data:`~grainsim.study.cluster.DEFAULT_SCHEDULER_TIMEOUT`).
     progress : bool
         Show a progress bar (case count, ETA) on stderr.
     report : bool
@@ -107,31 +198,56 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
     ------
     ValueError
         On a bad option, before any case runs.
+    OutputFolderError
+        When ``out`` cannot be used (a file, not writable, in use by another
+        sweep, a previous sweep's files, or other options on ``resume``).
+    SchedulerError
+        When the scheduler cannot be reached; nothing is created.
     ContactMismatchError
         When grids disagree on a case's contacts; the rows (with
         ``contacts_match=False``) and the report are written first.
     CaseFailedError
         When a case could not run on the cluster; finished rows are kept.
     """
+    if resume and overwrite:
+        raise ValueError("give one of resume (--resume) and overwrite (--overwrite), not both")
     cases, variants = prepare(options)
-    out = Path(out)
+    client = None
+    if scheduler is not None:
+        from .cluster import DEFAULT_SCHEDULER_TIMEOUT, connect
+
+        client = connect(scheduler, DEFAULT_SCHEDULER_TIMEOUT if scheduler_timeout is None
+                         else scheduler_timeout)
+    try:
+        mode = "continue" if resume else "overwrite" if overwrite else "new"
+        with claim_output_folder(out, compare_outputs(), mode=mode,
+                                 advice="pass --resume to continue that sweep, --overwrite to "
+                                        "replace it, or choose another --out folder") as folder:
+            if resume:
+                _check_resumable(folder, options)
+            return _sweep(options, folder, cases, variants, resume=resume, client=client,
+                          scheduler=scheduler, progress=progress, report=report, run=run)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _sweep(options: SweepOptions, out: Path, cases: list[Case], variants: list[GridVariant], *,
+           resume: bool, client: Any, scheduler: str | None, progress: bool, report: bool,
+           run: Callable[[Case, list[GridVariant], int], list[dict]]) -> SweepResult:
+    """:func:`run_sweep` in its claimed folder ``out``."""
     results = out / RESULTS_FILE
-    if results.exists() and results.stat().st_size and not resume:
-        raise ValueError(f"{results} exists: pass --resume to continue that sweep, or choose "
-                         f"another --out folder")
-    out.mkdir(parents=True, exist_ok=True)
     labels = [v.label for v in variants]
     sweep_ids = {c.case_id for c in cases}
     kept = read_rows(results, repair=True) if resume else []
     done = _finished(kept, labels) & sweep_ids
-    stale = [row for row in kept if row["case_id"] not in done and row["case_id"] in sweep_ids]
-    if stale:  # rows of cases that will run again (mismatch, or a grid added since)
-        results.unlink()
-        append_rows(results, [row for row in kept if row not in stale])
-    (out / OPTIONS_FILE).write_text(options.to_json() + "\n")
+    with atomic_path(out / OPTIONS_FILE) as tmp:
+        tmp.write_text(options.to_json() + "\n", encoding="utf-8")
     pending = [c for c in cases if c.case_id not in done]
     ran: list[str] = []
-    mismatches: list[dict] = []
+    # Cases kept from before whose grids disagreed are reported again.
+    mismatches: list[dict] = [parse_row(row) for row in kept if row["case_id"] in done
+                              and row["contacts_match"] != "True"]
     bar = tqdm(total=len(cases), initial=len(cases) - len(pending), unit="case",
                desc="grainsim compare", disable=not progress, file=sys.stderr,
                dynamic_ncols=True)
@@ -147,14 +263,14 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
         return not bad
 
     try:
-        if scheduler is None:
+        if client is None:
             for case in pending:
                 if not record(case, run(case, variants, options.threads)):
                     break
         else:
             from .cluster import run_on_cluster
 
-            run_on_cluster(scheduler, pending, variants, options.threads, record, run)
+            run_on_cluster(client, pending, variants, options.threads, record, run)
     finally:
         bar.close()
     rows = [parse_row(row) for row in read_rows(results) if row["case_id"] in sweep_ids]
