@@ -153,7 +153,10 @@ def validate_region(region, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarra
         return np.array([box_lo, box_hi], dtype=np.float64)
     try:
         lo, hi = region
-        bounds = np.array([np.asarray(lo, np.float64), np.asarray(hi, np.float64)])
+        lo, hi = np.asarray(lo), np.asarray(hi)
+        if lo.dtype.kind not in "iuf" or hi.dtype.kind not in "iuf":  # no strings, booleans
+            raise TypeError
+        bounds = np.array([lo.astype(np.float64), hi.astype(np.float64)])
     except (TypeError, ValueError):
         raise ValueError(f"region must be a pair (lo, hi) of 3-vectors, got {region!r}") from None
     if bounds.shape != (2, 3) or not np.all(np.isfinite(bounds)):

@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .packing_dense import PackingError, dense_packing
@@ -50,6 +52,9 @@ def random_radii(n: int, rmin: float, rmax: float, distribution: str = "uniform"
     -------
     ndarray of float64, shape (n,)
     """
+    for name, value in (("rmin", rmin), ("rmax", rmax)):
+        if isinstance(value, (bool, str, bytes)) or not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, got {value!r}")
     if not 0 < rmin <= rmax:
         raise ValueError(f"need 0 < rmin <= rmax, got rmin={rmin!r}, rmax={rmax!r}")
     rng = np.random.default_rng(seed)

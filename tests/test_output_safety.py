@@ -534,3 +534,60 @@ def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
     latin.write_bytes(b"x,y,z,radius\n# caf\xe9\n0.5,0.5,0.5,0.1\n")
     with pytest.raises(SceneError, match="line 2: not UTF-8"):
         load_particles(latin)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: grainsim.Insertion(region=([0, 0, 0], [1, 1, 1]), radius=0.1, rate="5"),
+    lambda: grainsim.Insertion(region=([0, 0, 0], [1, 1, 1]), radius="0.1", rate=5.0),
+    lambda: grainsim.Insertion(region=([0, 0, 0], [1, 1, 1]), radius=0.1, rate=5.0,
+                               start="0"),
+    lambda: grainsim.Insertion(region=([0, 0, 0], [1, 1, 1]), radius=0.1, rate=5.0,
+                               velocity=(True, False, True)),
+    lambda: grainsim.Outlet(region=(["0", "0", "0"], [1, 1, 1])),
+    lambda: grainsim.PeriodicTime("0.01", 1e-4),
+    lambda: grainsim.packing.random_radii(5, 0.1, float("inf")),
+    lambda: grainsim.packing.random_radii(5, 0.1, "1"),
+    lambda: run_sweep(SweepOptions(n=True), "never-created", report=False),
+    lambda: run_sweep(SweepOptions(solid_fraction="0.2"), "never-created", report=False),
+    lambda: run_sweep(SweepOptions(scene="detect", solid_fraction=5.0), "never-created",
+                      report=False),
+])
+def test_elsewhere_strings_and_booleans_are_not_numbers(make, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError):
+        make()
+    assert not (tmp_path / "never-created").exists()
+
+
+def test_a_results_table_that_is_not_utf8_is_named(tmp_path):
+    from grainsim.study.results import ResultsFormatError, read_rows
+
+    path = tmp_path / "results.csv"
+    path.write_bytes(b"case_id,\xff\xfe\n")
+    with pytest.raises(ResultsFormatError, match="not a results table"):
+        read_rows(path)
+
+
+def test_without_flock_the_recorded_pid_decides(tmp_path, monkeypatch):
+    """File systems without flock: a live recorded process holds the lock, a dead one not."""
+    import errno
+
+    import grainsim.io.output_folder as output_folder
+
+    def no_flock(fd, operation):
+        raise OSError(errno.ENOLCK, "no locks available")
+
+    monkeypatch.setattr(output_folder.fcntl, "flock", no_flock)
+    host = output_folder.socket.gethostname()
+    alive = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (tmp_path / LOCK_NAME).write_text(f"{alive.pid} {host}\n")
+        with pytest.raises(OutputFolderError, match=f"process {alive.pid}.*delete"):
+            FolderLock(tmp_path).acquire()
+    finally:
+        alive.kill()
+        alive.wait()
+    with FolderLock(tmp_path) as lock:  # now the recorded process is dead: taken over
+        assert (tmp_path / LOCK_NAME).read_text().split()[0] == str(os.getpid())
+        assert lock.held
+    assert not (tmp_path / LOCK_NAME).exists()

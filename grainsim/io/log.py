@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from ..simulation import PHASES, Simulation
+from .files import atomic_path
 
 __all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
@@ -163,11 +164,11 @@ class LogWriter:
             last = self.existing.rstrip("\n").split("\n")[-1]
             if last != header.rstrip("\n"):
                 self._previous = dict(zip(self.columns, last.split(",")))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._text = io.StringIO()
         self._text.write(self.existing if self.existing is not None else header)
-        with open(self.path, "w", encoding="utf-8", newline="") as handle:
-            handle.write(self._text.getvalue())
+        with atomic_path(self.path) as tmp:  # the previous log stays whole until replaced
+            with open(tmp, "w", encoding="utf-8", newline="") as handle:
+                handle.write(self._text.getvalue())
         self._opened_at = time.perf_counter()
 
     def __call__(self, sim: Simulation) -> None:

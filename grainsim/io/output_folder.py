@@ -100,6 +100,8 @@ def describe_files(files: list[str]) -> str:
 
 
 def _pid_alive(pid: int) -> bool:
+    if os.name != "posix":  # os.kill(pid, 0) would end the process elsewhere: assume alive
+        return True
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -145,15 +147,17 @@ class FolderLock:
             return f"grainsim process {text[0]}{where}"
         return "another process"
 
-    def _refuse(self) -> OutputFolderError:
+    def _refuse(self, checked_by_pid: bool = False) -> OutputFolderError:
+        gone = f"; if no such run is going on, delete {self.path}" if checked_by_pid else ""
         return OutputFolderError(
             f"output folder {self.folder} is in use by {self._holder()} (lock file "
-            f"{self.path}); wait for that run to end, or choose another output folder",
+            f"{self.path}); wait for that run to end, or choose another output folder{gone}",
             self.folder)
 
     def _fallback_locked_by_other(self, fd: int) -> bool:
         """Without flock: whether the pid recorded in the file is alive on this host."""
-        text = os.pread(fd, 256, 0).decode("utf-8", "replace").split()
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 256).decode("utf-8", "replace").split()
         if len(text) >= 2 and text[0].isdigit():
             pid = int(text[0])
             if text[1] != socket.gethostname():
@@ -185,9 +189,9 @@ class FolderLock:
                         raise self._refuse() from None
                     except OSError:  # no flock on this file system: the pid decides
                         if self._fallback_locked_by_other(fd):
-                            raise self._refuse() from None
+                            raise self._refuse(checked_by_pid=True) from None
                 elif self._fallback_locked_by_other(fd):
-                    raise self._refuse() from None
+                    raise self._refuse(checked_by_pid=True) from None
                 try:
                     same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
                 except FileNotFoundError:
@@ -196,7 +200,8 @@ class FolderLock:
                     os.close(fd)
                     continue
                 os.ftruncate(fd, 0)
-                os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+                os.lseek(fd, 0, os.SEEK_SET)
+                os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
                 os.fsync(fd)
             except BaseException:
                 if self._fd is None:

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SceneError, not_utf8
+from .files import atomic_path
 from .npz import read_npz
 
 __all__ = ["ParticleData", "load_particles", "save_particles", "REQUIRED_COLUMNS",
@@ -270,16 +271,17 @@ def save_particles(path: str | Path, positions: np.ndarray, radii: np.ndarray,
     if types is not None:
         columns["type"] = np.asarray(types, dtype=np.int64)
     suffix = path.suffix.lower()
-    if suffix == ".npz":
-        np.savez(path, **columns)
-    elif suffix == ".csv":
-        names = list(columns)
-        with open(path, "w", newline="", encoding="utf-8") as handle:
-            handle.write(",".join(names) + "\n")
-            rows = zip(*(columns[name].tolist() for name in names))
-            for row in rows:
-                handle.write(",".join(repr(v) if isinstance(v, float) else str(v)
-                                      for v in row) + "\n")
-    else:
+    if suffix not in (".npz", ".csv"):
         raise ValueError(f"unknown particle file format {path.suffix!r}; use .csv or .npz")
+    with atomic_path(path) as tmp:  # a crash never leaves half a particle file
+        if suffix == ".npz":
+            np.savez(tmp, **columns)
+        else:
+            names = list(columns)
+            with open(tmp, "w", newline="", encoding="utf-8") as handle:
+                handle.write(",".join(names) + "\n")
+                rows = zip(*(columns[name].tolist() for name in names))
+                for row in rows:
+                    handle.write(",".join(repr(v) if isinstance(v, float) else str(v)
+                                          for v in row) + "\n")
     return path

@@ -183,7 +183,8 @@ def grid_variants(options: SweepOptions) -> list[GridVariant]:
 
 
 def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                       and value > 0):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
@@ -208,7 +209,7 @@ def validate_options(options: SweepOptions) -> None:
                          f"every rmax {list(options.rmax)}")
     for name in ("n", "steps", "repeats"):
         value = getattr(options, name)
-        if not (isinstance(value, int) and value >= 1):
+        if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if options.n < 2:
         raise ValueError(f"n must be at least 2, got {options.n}")
@@ -218,7 +219,7 @@ def validate_options(options: SweepOptions) -> None:
         if distribution not in DISTRIBUTIONS:
             raise ValueError(f"unknown distribution {distribution!r}; choose from "
                              f"{', '.join(DISTRIBUTIONS)}")
-    if not 0 < options.large_fraction <= 1:
+    if isinstance(options.large_fraction, bool) or not 0 < options.large_fraction <= 1:
         raise ValueError(f"large fraction must lie in (0, 1], got {options.large_fraction!r}")
     if options.scene not in SCENES:
         raise ValueError(f"unknown scene {options.scene!r}; choose from {', '.join(SCENES)}")
@@ -245,17 +246,25 @@ def validate_options(options: SweepOptions) -> None:
                                  f"the smallest diameter, got {rule!r}") from None
     if len(set(options.cell_sizes)) != len(options.cell_sizes):
         raise ValueError(f"overlap cell sizes repeat: {list(options.cell_sizes)}")
-    if not (isinstance(options.skin, (int, float)) and math.isfinite(options.skin)
-            and options.skin >= 0):
+    if isinstance(options.skin, bool) or not (isinstance(options.skin, (int, float))
+                                              and math.isfinite(options.skin)
+                                              and options.skin >= 0):
         raise ValueError(f"skin must be >= 0 (a fraction of rmax), got {options.skin!r}")
+    if options.solid_fraction is not None and (
+            isinstance(options.solid_fraction, bool)
+            or not isinstance(options.solid_fraction, (int, float))):
+        raise ValueError(f"solid fraction must be a number, got {options.solid_fraction!r}")
     phi = options.resolved_solid_fraction()
     _positive("solid fraction", phi)
+    if phi > 1:
+        raise ValueError(f"solid fraction must be at most 1, got {phi!r}")
     if options.scene == "settle" and phi > 0.3:
         raise ValueError(f"solid fraction {phi} is too high for the settle scene's random "
                          f"placement without overlap; use at most 0.3")
-    if not (isinstance(options.threads, int) and options.threads >= 0):
+    if isinstance(options.threads, bool) or not (isinstance(options.threads, int)
+                                                 and options.threads >= 0):
         raise ValueError(f"threads must be an integer >= 0 (0: all), got {options.threads!r}")
-    if not isinstance(options.seed, int) or options.seed < 0:
+    if isinstance(options.seed, bool) or not isinstance(options.seed, int) or options.seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {options.seed!r}")
 
 

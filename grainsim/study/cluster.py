@@ -140,7 +140,7 @@ def run_on_cluster(client: Any, cases: list[Case], variants: list[GridVariant], 
     failures: list[tuple[Case, BaseException]] = []
     queue = list(cases)
     in_flight = {}
-    completed = as_completed()
+    completed = as_completed(loop=client.loop)
 
     def submit_more() -> None:
         while queue and len(in_flight) < _worker_count(client):

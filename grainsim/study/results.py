@@ -87,7 +87,7 @@ class ResultsFormatError(ValueError):
 def append_rows(path: Path, rows: list[dict]) -> None:
     """Append ``rows`` to ``path`` (header first if new) and flush them to disk."""
     new = not path.exists() or path.stat().st_size == 0
-    with open(path, "a", newline="") as handle:
+    with open(path, "a", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(COLUMNS))
         if new:
             writer.writeheader()
@@ -114,10 +114,14 @@ def read_rows(path: Path, repair: bool = False) -> list[dict]:
     """
     if not path.exists():
         return []
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        lines = list(reader)
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            lines = list(reader)
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise ResultsFormatError(f"{path} is not a results table ({error}); use a new --out "
+                                 f"folder") from None
     if header is None:
         return []
     if header != list(COLUMNS):
