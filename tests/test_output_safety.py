@@ -547,10 +547,12 @@ def test_a_csv_with_a_byte_order_mark_is_read(tmp_path):
     lambda: grainsim.PeriodicTime("0.01", 1e-4),
     lambda: grainsim.packing.random_radii(5, 0.1, float("inf")),
     lambda: grainsim.packing.random_radii(5, 0.1, "1"),
-    lambda: run_sweep(SweepOptions(n=True), "never-created", report=False),
-    lambda: run_sweep(SweepOptions(solid_fraction="0.2"), "never-created", report=False),
-    lambda: run_sweep(SweepOptions(scene="detect", solid_fraction=5.0), "never-created",
-                      report=False),
+    lambda: run_sweep(SweepOptions(**{**SWEEP.__dict__, "steps": True}), "never-created",
+                      report=False, progress=False, run=fake_case()),
+    lambda: run_sweep(SweepOptions(**{**SWEEP.__dict__, "solid_fraction": "0.2"}),
+                      "never-created", report=False, progress=False, run=fake_case()),
+    lambda: run_sweep(SweepOptions(**{**SWEEP.__dict__, "solid_fraction": 5.0}),
+                      "never-created", report=False, progress=False, run=fake_case()),
 ])
 def test_elsewhere_strings_and_booleans_are_not_numbers(make, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
