@@ -593,3 +593,10 @@ def test_without_flock_the_recorded_pid_decides(tmp_path, monkeypatch):
         assert (tmp_path / LOCK_NAME).read_text().split()[0] == str(os.getpid())
         assert lock.held
     assert not (tmp_path / LOCK_NAME).exists()
+
+
+def test_a_folder_given_as_scene_or_checkpoint_is_named(tmp_path, capsys):
+    assert main(["run", "--resume", str(tmp_path), "--quiet"]) == 2
+    assert f"{tmp_path / 'checkpoint.npz'}" in one_line_error(capsys.readouterr())
+    assert main(["run", str(tmp_path), "--quiet"]) == 2
+    assert "is a folder, not a scene file" in one_line_error(capsys.readouterr())

@@ -165,6 +165,9 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
         key).
     """
     path = Path(path)
+    if path.is_dir():
+        raise SceneError(f"is a folder; give its checkpoint file, e.g. "
+                         f"{path / 'checkpoint.npz'}", path=path)
     if not path.is_file():
         raise SceneError("checkpoint not found", path=path)
     data = read_npz(path, "grainsim checkpoint (.npz)",

@@ -292,6 +292,8 @@ def read_scene(path: str | Path) -> Scene:
         Naming the file, line and key of the first problem.
     """
     path = Path(path)
+    if path.is_dir():
+        raise SceneError("is a folder, not a scene file", path=path)
     if not path.is_file():
         raise SceneError("scene file not found", path=path)
     try:
