@@ -600,3 +600,38 @@ def test_a_folder_given_as_scene_or_checkpoint_is_named(tmp_path, capsys):
     assert f"{tmp_path / 'checkpoint.npz'}" in one_line_error(capsys.readouterr())
     assert main(["run", str(tmp_path), "--quiet"]) == 2
     assert "is a folder, not a scene file" in one_line_error(capsys.readouterr())
+
+
+def test_a_port_where_no_scheduler_answers_is_one_line(tmp_path):
+    """Something else listens there (a web server, the dashboard): one line, no traceback."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+
+    def serve():
+        while True:
+            try:
+                client, _ = server.accept()
+            except OSError:
+                return
+            client.sendall(b"HTTP/1.1 200 OK\r\n\r\n" + b"\xff" * 64)
+            time.sleep(3)
+            client.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    try:
+        done = subprocess.run([sys.executable, "-m", "grainsim.cli", *COMPARE, "--out",
+                               str(tmp_path / "sweep"), "--scheduler", address,
+                               "--scheduler-timeout", "2"], capture_output=True, text=True,
+                              timeout=120)
+    finally:
+        server.close()
+    assert done.returncode == 1
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr
+    assert done.stderr.strip().splitlines()[-1].startswith(
+        f"grainsim: error: cannot connect to the Dask scheduler at {address}")
+    assert not (tmp_path / "sweep").exists()

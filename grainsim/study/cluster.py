@@ -14,10 +14,12 @@ works, e.g. one started by ``dask-jobqueue`` on SLURM::
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 import socket
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
@@ -64,8 +66,9 @@ def connect(address: str, timeout: float = DEFAULT_SCHEDULER_TIMEOUT) -> Any:
     Run before anything is created: a missing ``distributed`` package or a
     scheduler that does not answer within ``timeout`` seconds is one
     :class:`SchedulerError` saying what failed.  A ``tcp://`` address is first
-    tried with a plain socket, so that an unreachable host costs at most
-    ``timeout`` and leaves no half-made client behind.
+    asked who it is (:func:`_check_scheduler`), so that an unreachable host,
+    or a port where something else answers, costs at most about ``timeout``
+    and leaves no half-made client behind.
 
     Parameters
     ----------
@@ -91,19 +94,62 @@ def connect(address: str, timeout: float = DEFAULT_SCHEDULER_TIMEOUT) -> Any:
                              f"installed: {INSTALL_HINT}") from None
     endpoint = _tcp_endpoint(address)
     if endpoint is not None:
-        try:
-            socket.create_connection(endpoint, timeout=timeout).close()
-        except OSError as error:
-            reason = "no answer" if isinstance(error, TimeoutError) else \
-                (error.strerror or str(error))
-            raise SchedulerError(f"cannot reach the Dask scheduler at {address} within "
-                                 f"{timeout:g} s: {reason}") from None
+        _check_scheduler(address, endpoint, timeout)
     try:
         with _quiet_distributed():
             return Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, ValueError, TypeError) as error:
+    except Exception as error:  # noqa: BLE001 - whatever fails, the scheduler is unusable
         raise SchedulerError(f"cannot connect to the Dask scheduler at {address} within "
-                             f"{timeout:g} s: {error}") from None
+                             f"{timeout:g} s: {_reason(error)}") from None
+
+
+def _reason(error: BaseException) -> str:
+    if isinstance(error, (OSError, ValueError)) and str(error):
+        return str(error)
+    return f"what answers there is not a Dask scheduler ({type(error).__name__})"
+
+
+async def _identity(address: str, timeout: float) -> Any:
+    """The scheduler's answer to ``identity`` (Dask's own handshake, then one message)."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await asyncio.wait_for(comm.read(), timeout)
+    finally:
+        comm.abort()
+
+
+def _check_scheduler(address: str, endpoint: tuple[str, int], timeout: float) -> None:
+    """Raise :class:`SchedulerError` unless a Dask scheduler answers at ``address`` in time.
+
+    A plain socket first (an unreachable host costs at most ``timeout``), then
+    Dask's handshake and an ``identity`` request, in a thread of its own (so
+    that it works beside a running event loop, e.g. in Jupyter).  No
+    ``Client`` is made before this succeeds: a client that fails to connect
+    prints tracebacks of its own when it is collected.
+    """
+    try:
+        socket.create_connection(endpoint, timeout=timeout).close()
+    except OSError as error:
+        reason = "no answer" if isinstance(error, TimeoutError) else \
+            (error.strerror or str(error))
+        raise SchedulerError(f"cannot reach the Dask scheduler at {address} within "
+                             f"{timeout:g} s: {reason}") from None
+
+    def ask() -> Any:
+        return asyncio.run(asyncio.wait_for(_identity(address, timeout), 2 * timeout))
+
+    try:
+        with _quiet_distributed(), ThreadPoolExecutor(1) as pool:
+            identity = pool.submit(ask).result()
+    except Exception as error:  # noqa: BLE001 - any failure: it is no usable scheduler
+        raise SchedulerError(f"cannot connect to the Dask scheduler at {address} within "
+                             f"{timeout:g} s: {_reason(error)}") from None
+    if not (isinstance(identity, dict) and identity.get("type") == "Scheduler"):
+        raise SchedulerError(f"{address} answers, but not as a Dask scheduler (is it a "
+                             f"worker's or the dashboard's port?)")
 
 
 def _worker_count(client) -> int:
