@@ -205,8 +205,13 @@ def test_old_and_foreign_checkpoints_are_refused(tmp_path):
         grainsim.load_checkpoint(old)
     foreign = tmp_path / "foreign.npz"
     foreign.write_bytes(b"not a zip file")
-    with pytest.raises(grainsim.io.SceneError, match="not a readable checkpoint"):
+    # no longer numpy's message (which advised loading pickles): the file is named as not one
+    with pytest.raises(grainsim.io.SceneError, match="not a grainsim checkpoint"):
         grainsim.load_checkpoint(foreign)
+    damaged = tmp_path / "damaged.npz"
+    damaged.write_bytes(old.read_bytes()[:40])  # a zip cut short
+    with pytest.raises(grainsim.io.SceneError, match="not a readable grainsim checkpoint"):
+        grainsim.load_checkpoint(damaged)
     with pytest.raises(grainsim.io.SceneError, match="not found"):
         grainsim.load_checkpoint(tmp_path / "missing.npz")
 
