@@ -49,7 +49,12 @@ from .contact.find import validate_grid
 from .contact.layout import cell_keys_active
 from .contact.periodic import periodic_reach_check, validate_periodic, wrap_positions
 from .contact.touch import touching
-from .contact.validation import validate_cell_size, validate_margin, validate_particles
+from .contact.validation import (
+    validate_cell_size,
+    validate_margin,
+    validate_particles,
+    validate_real,
+)
 from .insertion import Insertion
 from .observables import (
     ContactForces,
@@ -443,6 +448,8 @@ class Simulation:
         self.box = Box.make(box, walls, flags)
         # Positions come in anywhere along periodic axes; the state holds them wrapped.
         x, images = wrap_positions(x, (self.box.lo, self.box.hi), flags)
+        if np.asarray(gravity).dtype.kind not in "iuf":  # not strings or booleans
+            raise ValueError(f"gravity must be a finite 3-vector of numbers, got {gravity!r}")
         g = np.asarray(gravity, dtype=np.float64)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be a finite 3-vector, got {gravity!r}")
@@ -464,7 +471,7 @@ class Simulation:
             periodic_reach_check(self.box.lo, self.box.hi, flags,
                                  2.0 * float(expected_r.max()) + skin,
                                  "2 * max(radii) + skin")
-        max_overlap = float(max_overlap)
+        max_overlap = validate_real(max_overlap, "max_overlap")
         if not (0.0 < max_overlap < 1.0):
             raise ValueError(f"max_overlap must lie in (0, 1), got {max_overlap!r}")
         if isinstance(reorder_every, bool) or not (isinstance(reorder_every, (int, np.integer))
@@ -480,7 +487,7 @@ class Simulation:
             dt = default_time_step(model, expected_r,
                                    sphere_mass(expected_r, self._densities[expected_types]),
                                    expected_types, materials)
-        dt = float(dt)
+        dt = validate_real(dt, "dt")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
 
@@ -1201,7 +1208,8 @@ class Simulation:
         # Visited and read in stable-id order (any order gives the same rows).
         order = pl.stable_order(self._ids)
         pair_forces(self._model_code, order, pl.first, pl.second, self._x, self._v, self._w,
-                    self._radii, self._pair_masses(self._mass, self._inv_mass), self._types, self._active, self._props, self.dt,
+                    self._radii, self._pair_masses(self._mass, self._inv_mass), self._types,
+                    self._active, self._props, self.dt,
                     False, pl.history, np.empty((m, self._width)), result, pl.shifts,
                     self._lengths, self._rolling_code)
         return order, result
@@ -1799,7 +1807,8 @@ class Simulation:
         t1 = time.perf_counter()
         result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
-                    omegas, radii, self._pair_masses(masses, inv_mass), types, active, self._props, self.dt, update,
+                    omegas, radii, self._pair_masses(masses, inv_mass), types, active,
+                    self._props, self.dt, update,
                     pairs.history, history_out, result, pairs.shifts, self._lengths,
                     self._rolling_code)
         bad = gather_kick(pairs.neighbor_start, pairs.neighbor_entry, result, positions,
