@@ -28,13 +28,14 @@ __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid
            "OverlapGrid", "build_grid", "find_contacts", "__version__"]
 from . import scenes
 from .insertion import Insertion
+from .mesh import Mesh
 from .observables import ContactForces, Stress, WallForces
 from .outlets import Outlet, Removed
 from .physics import Material
 from .simulation import Simulation, SimulationError, WriterError
 from .triggers import Periodic, PeriodicTime, Trigger
 
-__all__ += ["ContactForces", "Insertion", "Material", "Outlet", "Periodic", "PeriodicTime",
+__all__ += ["ContactForces", "Insertion", "Material", "Mesh", "Outlet", "Periodic", "PeriodicTime",
             "Removed", "Simulation", "SimulationError", "Stress", "Trigger", "WallForces",
             "WriterError", "scenes"]
 from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint

@@ -50,6 +50,8 @@ from .contact.layout import cell_keys_active
 from .contact.touch import touching
 from .contact.validation import validate_cell_size, validate_margin, validate_particles
 from .insertion import Insertion
+from .mesh import Mesh
+from .mesh_walls import MESH_STATE_ARRAYS, MeshWalls
 from .observables import (
     ContactForces,
     Stress,
@@ -82,7 +84,7 @@ __all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORM
 
 #: Timer names, in the order a step runs them (``writers``: after the step).
 PHASES = ("integration", "reorder", "grid_build", "pair_search", "history", "forces", "walls",
-          "insertion", "writers")
+          "meshes", "insertion", "writers")
 #: Version of :meth:`Simulation.state_dict`'s layout.
 STATE_FORMAT = 1
 #: Default Verlet skin, as a fraction of the largest radius.
@@ -257,6 +259,7 @@ _STATE_ARRAYS = {
     "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
     "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
     "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
+    **MESH_STATE_ARRAYS,  # ---- meshes (grainsim.mesh_walls)
 }
 _STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 _STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
@@ -320,6 +323,9 @@ class Simulation:
         Particles added over time (:class:`grainsim.Insertion`).  With them the
         simulation may start with no particles (``positions`` of shape (0, 3));
         the default ``dt`` and ``skin`` then come from their radii.
+    meshes : sequence of Mesh, optional
+        Triangle-mesh walls (:class:`grainsim.Mesh`), fixed or moving, inside
+        the box at ``t = 0``; the box faces stay as given by ``walls``.
     threads : int, optional
         Threads the kernels use during :meth:`run`.  Default: Numba's current
         setting (``numba.set_num_threads``), or 1 below :data:`SERIAL_BELOW`
@@ -347,22 +353,23 @@ class Simulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
-                 outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = ()
-                 ) -> None:
+                 outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = (),
+                 meshes: Sequence[Mesh] = ()) -> None:
         self._construct(positions, radii, velocities=velocities,
                         angular_velocities=angular_velocities, box=box, walls=walls,
                         material=material, types=types, frozen=frozen,
                         wall_material=wall_material, model=model, grid=grid,
                         cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
                         max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
-                        outlets=outlets, insertions=insertions)
+                        outlets=outlets, insertions=insertions, meshes=meshes)
         self._check_placement()
         for insertion in self._insertions:  # batches due at the start (start=0)
             self._run_insertion(insertion)
 
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
                    material, types, frozen, wall_material, model, grid, cell_size, skin, dt,
-                   gravity, max_overlap, reorder_every, threads, outlets, insertions) -> None:
+                   gravity, max_overlap, reorder_every, threads, outlets, insertions,
+                   meshes=()) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -447,6 +454,8 @@ class Simulation:
         self._wall_axis = self.box.wall_axis
         self._wall_upper = self.box.wall_upper
         self._open = self.box.open_faces
+        # ---- meshes: all their state and logic live in grainsim.mesh_walls ----
+        self._meshes = MeshWalls(meshes, materials, wall_material, model, skin, self.box)
 
         # ---- state, internal order (starts as input order) --------------------------
         self.n = n
@@ -597,6 +606,7 @@ class Simulation:
                 i, j = pairs[k]
                 raise ValueError(f"particles {i} and {j} overlap by {ratio[k]:.3g} of the "
                                  f"smaller radius, beyond max_overlap={self.max_overlap}")
+        self._meshes.check_placement(self._x, self._radii, self.max_overlap)
         for w, (axis, upper) in enumerate(zip(self._wall_axis, self._wall_upper)):
             if self.n == 0:
                 break
@@ -627,7 +637,8 @@ class Simulation:
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
                 "reorder_every": self.reorder_every,
                 "outlets": [Outlet(**o.config()) for o in self._outlets],
-                "insertions": [Insertion(**i.config()) for i in self._insertions]}
+                "insertions": [Insertion(**i.config()) for i in self._insertions],
+                "meshes": list(self._meshes.meshes)}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
@@ -705,6 +716,7 @@ class Simulation:
             "left": int(self.left), "dt": float(self.dt), "skin": float(self.skin)}
         for phase in PHASES:
             state[f"seconds_{phase}"] = float(self.timings.get(phase, 0.0))
+        state.update(self._meshes.state_arrays())  # ---- meshes
         return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> Simulation:
@@ -764,6 +776,7 @@ class Simulation:
             pl.history = np.ascontiguousarray(
                 arrays["pair_springs"][np.searchsorted(saved_key, key)])
         self._pairs = pl
+        self._meshes.load_state(arrays, self._ids, pl)  # ---- meshes
         self._history_buffers = [pl.history, np.empty((0, 3))]
         self._history_current = 0
         self._ready = True
@@ -849,7 +862,7 @@ class Simulation:
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
         sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets),
-                 "J": len(self._insertions)}
+                 "J": len(self._insertions), "U": self._meshes.n_vertices}
         arrays: dict[str, np.ndarray] = {}
         for key, (kind, shape) in _STATE_ARRAYS.items():
             value = state[key]
@@ -866,6 +879,8 @@ class Simulation:
                 raise ValueError(f"state[{key!r}] has dtype {value.dtype}, needs {wanted}")
             if key == "pairs" and value.ndim == 2:
                 sizes["M"] = value.shape[0]
+            if key == "mesh_contacts" and value.ndim == 2:
+                sizes["C"] = value.shape[0]
             expected = tuple(sizes.get(s, s) if isinstance(s, str) else s for s in shape)
             if value.shape != expected:
                 raise ValueError(f"state[{key!r}] has shape {value.shape}, needs {expected}")
@@ -907,6 +922,7 @@ class Simulation:
             key = pairs[:, 0] * self.n + pairs[:, 1]
             if np.any(np.diff(key) <= 0):
                 raise ValueError("state['pairs'] rows must be unique and sorted by (i, j)")
+        self._meshes.validate_state(arrays, self.n)  # ---- meshes
         return arrays, scalars
 
     # ---- public state (input order) -------------------------------------------------
@@ -1177,6 +1193,43 @@ class Simulation:
         kinetic = kinetic_stress(self._mass[order][inside], self._v[order][inside], volume)
         return Stress(sigma, kinetic, volume, bounds)
 
+    # ---- meshes ------------------------------------------------------------------------
+    @property
+    def meshes(self) -> tuple[Mesh, ...]:
+        """The triangle-mesh walls, in the order given."""
+        return self._meshes.meshes
+
+    @property
+    def mesh_names(self) -> tuple[str, ...]:
+        """Each mesh's name (``mesh<k>`` when it has none)."""
+        return self._meshes.names
+
+    def mesh_forces(self) -> dict[str, dict[str, Any]]:
+        """Force and torque the particles exert on each mesh, at the last step.
+
+        Returns
+        -------
+        dict
+            ``{name: {"force": (3,), "torque": (3,), "point": (3,), "contacts": int}}``:
+            force (N), torque (N m) about ``point`` (m): the rotation point
+            (moving with any translation) for a rotating mesh, else the
+            origin moved with the mesh.  Each contact's force acts on the mesh
+            at the contact point ``c - (r - delta / 2) en``, negated; sums run
+            over contacts in (stable particle id, triangle) order.
+        """
+        self._setup()
+        force, torque, points = self._meshes.forces_on_meshes(self.time)
+        counts = self._meshes.contact_counts()
+        return {name: {"force": force[k], "torque": torque[k], "point": points[k],
+                       "contacts": int(counts[k])}
+                for k, name in enumerate(self._meshes.names)}
+
+    def mesh_vertices(self, k: int | str) -> np.ndarray:
+        """Vertices (m) of mesh ``k`` (index or name) at the current time, (V, 3)."""
+        if isinstance(k, str):
+            k = self._meshes.names.index(k)
+        return self._meshes.meshes[k].vertices_at(self.time)
+
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
 
@@ -1205,6 +1258,8 @@ class Simulation:
                                        self._types, self._active, self.box.lo, self.box.hi,
                                        self._wall_axis, self._wall_upper, self._props,
                                        self._dense_wall_springs())
+        elastic += self._meshes.elastic_energy(self._model_code, order, self._x, self._radii,
+                                               self._types, self._active)
         return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}
@@ -1583,7 +1638,7 @@ class Simulation:
     def _forces(self, positions, velocities, omegas, active, ids, radii, masses, inv_mass,
                 inv_inertia, types, pairs: PairList, history_out, wall_flag_in, wall_in,
                 wall_flag_out, wall_out, update: bool, forces, torques, kick: bool,
-                new_velocities, new_omegas) -> int:
+                new_velocities, new_omegas, t: float = 0.0) -> int:
         """Wall forces, pair forces (each pair once), then the per-particle sum and kick.
 
         Returns the bad particle's stable id, or N.
@@ -1596,6 +1651,13 @@ class Simulation:
                            wall_in, wall_flag_out, wall_out, self._wall_force,
                            self._wall_torque, self._wall_ratio)
         t1 = time.perf_counter()
+        if self._meshes:  # ---- meshes, added to the walls' per-particle totals
+            timings["walls"] += t1 - t0
+            self._meshes.add_forces(self._model_code, positions, velocities, omegas, radii,
+                                    masses, types, active, ids, pairs, t, self.dt, update,
+                                    wall_flag_out, wall_out, self._wall_force,
+                                    self._wall_torque, self._wall_ratio, timings)
+            t0 = t1 = time.perf_counter()
         result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, masses, types, active, self._props, self.dt, update,
@@ -1622,12 +1684,14 @@ class Simulation:
                            self._mass, self._inv_mass, self._inv_inertia, self._types,
                            self._pairs, history_out, self._wall_flag, self._wall_buf,
                            flag_out, wall_out, False, self._f, self._t, False, self._v,
-                           self._w)
+                           self._w, t=self.time)
         if bad < self.n:
+            self._meshes.discard()
             self._pairs = None
             raise SimulationError(f"the initial state is not sound at particle {bad}",
                                   0, bad)
         self._commit_history(self._pairs, history_out)
+        self._meshes.commit()
         spare.wall_springs, spare.wall_flag = self._wall_buf, self._wall_flag
         self._wall_buf, self._wall_flag = wall_out, flag_out
         self._ready = True
@@ -1686,8 +1750,9 @@ class Simulation:
         history_out = self._history_out(len(pairs))
         bad = self._forces(x2, vh, wh, active2, ids, radii, mass, inv_mass, inv_inertia, types,
                            pairs, history_out, flag_in, wall_in, flag_out, wall_out, True,
-                           f2, t2, True, v2, w2)
+                           f2, t2, True, v2, w2, t=(self.step_count + 1) * self.dt)
         if bad < self.n:
+            self._meshes.discard()
             raise self._failure(bad, x2, v2, w2, ids, active2)
 
         # ---- commit ----------------------------------------------------------------
@@ -1703,6 +1768,7 @@ class Simulation:
         self._removed_step, self._removed_by = removed_step, removed_by
         self._outlet_count, self._outlet_mass = outlet_count, outlet_mass
         self._commit_history(pairs, history_out)
+        self._meshes.commit()
         self._pairs = pairs
         if rebuild:
             self.rebuilds += 1

@@ -47,6 +47,7 @@ else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
 from ..insertion import Insertion
+from ..mesh import Mesh
 from ..outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
@@ -93,6 +94,7 @@ def _config_to_json(config: dict[str, Any]) -> dict[str, Any]:
     out["walls"] = list(config["walls"])
     out["outlets"] = [o.config() for o in config["outlets"]]
     out["insertions"] = [i.config() for i in config["insertions"]]
+    out["meshes"] = [m.to_dict() for m in config.get("meshes", ())]
     return out
 
 
@@ -105,6 +107,7 @@ def _config_from_json(config: dict[str, Any]) -> dict[str, Any]:
     out["walls"] = tuple(config["walls"])
     out["outlets"] = [Outlet(**o) for o in config["outlets"]]
     out["insertions"] = [Insertion(**i) for i in config["insertions"]]
+    out["meshes"] = [Mesh.from_dict(m) for m in config.get("meshes", ())]
     return out
 
 

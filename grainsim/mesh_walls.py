@@ -1,0 +1,398 @@
+"""The meshes of a :class:`grainsim.Simulation`: positions over time, candidates, springs, forces.
+
+:class:`MeshWalls` holds every mesh of a simulation as one list of triangles
+(global triangle index = the mesh's offset + its own index) and does, per
+force evaluation:
+
+1. move the meshes to the time of the evaluation (closed form,
+   :meth:`grainsim.Mesh.vertices_at`);
+2. rebuild the candidate (particle, triangle) list when the particles' pair
+   list was rebuilt (particles moved half the skin), or when a moving mesh has
+   moved more than half the skin from where its triangles were binned (then
+   the triangles are binned again, :class:`grainsim.contact.triangles.TriangleGrid`).
+   Candidates are searched with the particles at the pair list's reference
+   positions and the triangles at their binned positions, with margin
+   ``skin``: a particle moves at most ``skin / 2`` and every point of a rigid
+   mesh at most ``skin / 2`` before the next rebuild, so every contact until
+   then is in the list.  Springs are carried across rebuilds by the key
+   (stable particle id, global triangle index);
+3. the contact forces (:func:`grainsim.physics.triangles.mesh_contact_forces`),
+   added to the walls' per-particle totals.
+
+Results are committed with the step (:meth:`MeshWalls.commit`), so a failed
+step leaves the mesh state as it was.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .contact.triangles import TriangleGrid
+from .mesh import Mesh
+from .physics.materials import Material, pair_tables
+from .physics.triangles import (
+    RESULT_COLUMNS,
+    candidate_distances,
+    feature_flags,
+    mesh_contact_forces,
+    mesh_elastic_energy,
+    triangle_geometry,
+)
+
+__all__ = ["MeshWalls", "MESH_STATE_ARRAYS"]
+
+#: State-dict arrays of the meshes: name -> (dtype kind, shape); ``C`` candidates,
+#: ``U`` vertices of all meshes.
+MESH_STATE_ARRAYS = {
+    "mesh_contacts": ("i", ("C", 2)), "mesh_springs": ("f", ("C", 3)),
+    "mesh_results": ("f", ("C", RESULT_COLUMNS)), "mesh_reference": ("f", ("U", 3)),
+}
+_SKIN_SLACK = 1.0 - 1e-6
+
+
+class _Geometry:
+    """Per-triangle arrays at one set of vertex positions."""
+
+    def __init__(self, vertices: np.ndarray, tri_vertex: np.ndarray) -> None:
+        t = tri_vertex.shape[0]
+        self.vertices = vertices
+        self.x = np.empty((t, 3, 3))
+        self.n = np.empty((t, 3))
+        self.bary = np.empty((t, 4))
+        self.lo = np.empty((t, 3))
+        self.hi = np.empty((t, 3))
+        self.slack = np.empty(t)
+        triangle_geometry(vertices, tri_vertex, self.x, self.n, self.bary, self.lo, self.hi,
+                          self.slack)
+
+
+class MeshWalls:
+    """All meshes of one simulation (see the module docstring).
+
+    Parameters
+    ----------
+    meshes : sequence of Mesh
+    materials : sequence of Material
+        The particle types' materials.
+    wall_material : Material or None
+        Used for meshes without their own material.
+    model : str
+    skin : float
+    box : Box
+        Every mesh vertex must lie in it at ``t = 0``.
+    """
+
+    def __init__(self, meshes: Sequence[Mesh], materials: Sequence[Material],
+                 wall_material: Material | None, model: str, skin: float, box: Any) -> None:
+        if isinstance(meshes, Mesh):
+            meshes = [meshes]
+        try:
+            meshes = list(meshes)
+        except TypeError:
+            raise ValueError(f"meshes must be a sequence of grainsim.Mesh, got "
+                             f"{type(meshes).__name__}") from None
+        for k, mesh in enumerate(meshes):
+            if not isinstance(mesh, Mesh):
+                raise ValueError(f"meshes[{k}] must be a grainsim.Mesh, got "
+                                 f"{type(mesh).__name__}")
+        self.meshes = tuple(meshes)
+        self.names = tuple(m.name or f"mesh{k}" for k, m in enumerate(meshes))
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"mesh names must differ, got {list(self.names)}")
+        span = float(np.linalg.norm(box.hi - box.lo))
+        for name, mesh in zip(self.names, meshes):
+            lo, hi = mesh.bounds
+            tol = 1e-9 * span
+            if np.any(lo < box.lo - tol) or np.any(hi > box.hi + tol):
+                raise ValueError(f"mesh {name!r} (bounds {lo.tolist()} .. {hi.tolist()}) is "
+                                 f"not inside the box lo={box.lo.tolist()} "
+                                 f"hi={box.hi.tolist()} at t = 0")
+            if model == "linear" and mesh.material is not None and (
+                    mesh.material.normal_stiffness is None
+                    or mesh.material.tangential_stiffness is None):
+                raise ValueError(f"model='linear' needs normal_stiffness and "
+                                 f"tangential_stiffness on mesh {name!r}'s material")
+        self.skin = float(skin)
+        nv = [len(m.vertices) for m in meshes]
+        self.vertex_offset = np.concatenate([[0], np.cumsum(nv)]).astype(np.int64)
+        nt = [len(m.triangles) for m in meshes]
+        self.tri_offset = np.concatenate([[0], np.cumsum(nt)]).astype(np.int64)
+        self.n_tri = int(self.tri_offset[-1])
+        self.n_vertices = int(self.vertex_offset[-1])
+        if meshes:
+            self.tri_vertex = np.ascontiguousarray(np.concatenate(
+                [m.triangles + off for m, off in zip(meshes, self.vertex_offset)]))
+            self.tri_mesh = np.repeat(np.arange(len(meshes), dtype=np.int64), nt)
+            flags = [feature_flags(m.vertices, m.triangles) for m in meshes]
+            self.edge_active = np.ascontiguousarray(np.concatenate([f[0] for f in flags]))
+            self.corner_active = np.ascontiguousarray(np.concatenate([f[1] for f in flags]))
+            self.props = np.ascontiguousarray(np.stack([
+                pair_tables(materials, m.material if m.material is not None
+                            else wall_material).packed() for m in meshes]))
+        else:
+            self.tri_vertex = np.empty((0, 3), np.int64)
+            self.tri_mesh = np.empty(0, np.int64)
+            self.edge_active = np.empty((0, 3), np.bool_)
+            self.corner_active = np.empty((0, 3), np.bool_)
+        self.moving = tuple(m.moves for m in meshes)
+        self._geometry_time: float | None = None
+        self.reference = self._vertices(0.0)
+        self._ref = _Geometry(self.reference, self.tri_vertex) if meshes else None
+        self._cur = self._ref
+        self.grid = TriangleGrid(1.0)
+        self._binned_cell: float | None = None
+        self._pairs_seen: Any = None
+        # Committed candidate list (internal order of the last build) and its results.
+        self._ids_at_build = np.empty(0, np.int64)
+        self.cand_start = np.zeros(1, np.int64)
+        self.cand_tri = np.empty(0, np.int64)
+        self.history = np.empty((0, 3))
+        self.result = np.empty((0, RESULT_COLUMNS))
+        self._pending: tuple | None = None
+
+    def __bool__(self) -> bool:
+        return bool(self.meshes)
+
+    def __len__(self) -> int:
+        return len(self.meshes)
+
+    # ---- geometry -------------------------------------------------------------------
+    def _vertices(self, t: float) -> np.ndarray:
+        if not self.meshes:
+            return np.empty((0, 3))
+        return np.ascontiguousarray(np.concatenate([m.vertices_at(t) for m in self.meshes]))
+
+    def motion_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocity, angular-velocity vector and rotation centre of every mesh at ``t``."""
+        m = len(self.meshes)
+        vel, omega, center = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
+        for k, mesh in enumerate(self.meshes):
+            if mesh.motion is not None:
+                vel[k] = mesh.motion.velocity
+                omega[k] = mesh.motion.axis * mesh.motion.angular_velocity
+                center[k] = mesh.motion.center(t)
+        return vel, omega, center
+
+    def _move_to(self, t: float) -> None:
+        if not any(self.moving) or self._geometry_time == t:
+            return
+        self._cur = _Geometry(self._vertices(t), self.tri_vertex)
+        self._geometry_time = t
+
+    def vertices_now(self, k: int) -> np.ndarray:
+        """Vertices of mesh ``k`` where the last force evaluation had them."""
+        cur = self._cur.vertices
+        return np.array(cur[self.vertex_offset[k]:self.vertex_offset[k + 1]])
+
+    def _moved_beyond_skin(self) -> bool:
+        if not any(self.moving):
+            return False
+        d = self._cur.vertices - self.reference
+        return float(np.max(np.einsum("ij,ij->i", d, d))) > (0.5 * self.skin) ** 2 * _SKIN_SLACK
+
+    # ---- placement ------------------------------------------------------------------
+    def check_placement(self, positions, radii, max_overlap: float) -> None:
+        """Initial overlaps with the meshes within ``max_overlap`` of the radius."""
+        if not self.meshes or len(radii) == 0:
+            return
+        start, tri = self.grid_search(positions, radii, np.ones(len(radii), np.bool_), 0.0,
+                                      self._ref)
+        if len(tri) == 0:
+            return
+        owner = np.repeat(np.arange(len(radii)), np.diff(start))
+        g = self._ref
+        d2 = np.empty(len(tri))
+        candidate_distances(positions, owner, tri, g.x, g.n, g.bary, d2)
+        ratio = (radii[owner] - np.sqrt(d2)) / radii[owner]
+        k = int(np.argmax(ratio))
+        if ratio[k] > max_overlap:
+            m = int(self.tri_mesh[tri[k]])
+            raise ValueError(f"particle {owner[k]} overlaps mesh {self.names[m]!r} (triangle "
+                             f"{int(tri[k] - self.tri_offset[m])}) by {ratio[k]:.3g} of its "
+                             f"radius, beyond max_overlap={max_overlap}")
+
+    def grid_search(self, positions, radii, active, margin, geometry):
+        cell = 2.0 * (float(radii.max()) + margin) if len(radii) else 1.0
+        cell = max(cell, 1e-300)
+        if self._binned_cell is None or geometry is not self._binned_geometry or \
+                cell > self._binned_cell or cell < 0.5 * self._binned_cell:
+            self.grid.requested = cell
+            self.grid.bin(geometry.lo, geometry.hi)
+            self._binned_cell = cell
+            self._binned_geometry = geometry
+        return self.grid.search(positions, radii, active, margin, geometry.x, geometry.n,
+                                geometry.bary, geometry.lo, geometry.hi, geometry.slack)
+
+    # ---- the force pass -------------------------------------------------------------
+    def add_forces(self, model_code, positions, velocities, omegas, radii, masses, types,
+                   active, ids, pairs, t, dt, update, wall_flag, wall_springs, wall_force,
+                   wall_torque, wall_ratio, timings) -> None:
+        """Mesh forces of one evaluation at time ``t``, added to the walls' totals.
+
+        The new candidate list, springs and results are pending until :meth:`commit`.
+        """
+        t0 = _time.perf_counter()
+        self._move_to(t)
+        start, tri, history_in = self.cand_start, self.cand_tri, self.history
+        ids_at_build = self._ids_at_build
+        rebuilt = pairs is not self._pairs_seen or self._moved_beyond_skin()
+        reference = self.reference
+        if rebuilt:
+            if self._moved_beyond_skin() or self._ref is None:
+                reference = self._cur.vertices
+                ref_geometry = self._cur
+            else:
+                ref_geometry = self._ref
+            start, tri = self.grid_search(pairs.reference, radii, active, self.skin,
+                                          ref_geometry)
+            history_in = self._carry(start, tri, ids)
+            ids_at_build = ids.copy()
+        else:
+            ref_geometry = self._ref
+        if len(start) != positions.shape[0] + 1:  # the kernel does not check bounds
+            raise RuntimeError("mesh candidate list out of step with the particles")
+        c = len(tri)
+        history_out = np.empty((c, 3))
+        status = np.empty(c, np.int8)
+        result = np.empty((c, RESULT_COLUMNS))
+        vel, omega, center = self.motion_arrays(t)
+        g = self._cur
+        mesh_contact_forces(model_code, positions, velocities, omegas, radii, masses, types,
+                            active, start, tri, g.x, g.n, g.bary, self.tri_vertex,
+                            self.tri_mesh, self.edge_active, self.corner_active, vel, omega,
+                            center, self.props, dt, update, history_in, history_out, status,
+                            result, wall_flag, wall_springs, wall_force, wall_torque,
+                            wall_ratio)
+        self._pending = (pairs, reference, ref_geometry, ids_at_build, start, tri, history_out,
+                         result)
+        timings["meshes"] += _time.perf_counter() - t0
+
+    def _carry(self, start: np.ndarray, tri: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """Springs of the new candidates from the committed list, matched by stable key."""
+        out = np.zeros((len(tri), 3))
+        old_tri = self.cand_tri
+        if len(old_tri) == 0 or len(tri) == 0:
+            return out
+        nt = max(self.n_tri, 1)
+        old_ids = np.repeat(self._ids_at_build, np.diff(self.cand_start))
+        old_key = old_ids * nt + old_tri
+        keep = np.any(self.history != 0.0, axis=1)
+        old_key, old_hist = old_key[keep], self.history[keep]
+        if len(old_key) == 0:
+            return out
+        order = np.argsort(old_key)
+        old_key, old_hist = old_key[order], old_hist[order]
+        new_key = np.repeat(ids, np.diff(start)) * nt + tri
+        pos = np.minimum(np.searchsorted(old_key, new_key), len(old_key) - 1)
+        hit = old_key[pos] == new_key
+        out[hit] = old_hist[pos[hit]]
+        return out
+
+    def commit(self) -> None:
+        """Make the last evaluation's candidates, springs and results the current ones."""
+        if self._pending is None:
+            return
+        (self._pairs_seen, self.reference, self._ref, self._ids_at_build, self.cand_start,
+         self.cand_tri, self.history, self.result) = self._pending
+        self._pending = None
+
+    def discard(self) -> None:
+        self._pending = None
+
+    # ---- observables ----------------------------------------------------------------
+    def forces_on_meshes(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Force (M, 3), torque (M, 3) on each mesh and the points (M, 3) torques are about.
+
+        From the last committed evaluation: each contact's force on the
+        particle, negated, acting at the contact point; summed in (stable
+        particle id, triangle) order.
+        """
+        m = len(self.meshes)
+        force, torque = np.zeros((m, 3)), np.zeros((m, 3))
+        centers = np.array([mesh.center_at(t) for mesh in self.meshes]).reshape(m, 3)
+        if len(self.cand_tri):
+            owner = np.repeat(self._ids_at_build, np.diff(self.cand_start))
+            order = np.lexsort((self.cand_tri, owner))
+            res = self.result[order]
+            tri = self.cand_tri[order]
+            touch = res[:, 6] == 1.0
+            res, tri = res[touch], tri[touch]
+            which = self.tri_mesh[tri]
+            for k in range(m):
+                rows = res[which == k]
+                on_mesh = -rows[:, :3]
+                force[k] = on_mesh.sum(axis=0)
+                torque[k] = np.cross(rows[:, 3:6] - centers[k], on_mesh).sum(axis=0)
+        return force, torque, centers
+
+    def contact_counts(self) -> np.ndarray:
+        """Touching contacts per mesh (last committed evaluation), (M,) int64."""
+        touch = self.result[:, 6] == 1.0 if len(self.result) else np.zeros(0, np.bool_)
+        return np.bincount(self.tri_mesh[self.cand_tri[touch]],
+                           minlength=len(self.meshes)).astype(np.int64)
+
+    def elastic_energy(self, model_code, order, positions, radii, types, active) -> float:
+        if not self.meshes or len(self.cand_tri) == 0:
+            return 0.0
+        g = self._cur
+        return float(mesh_elastic_energy(model_code, order, positions, radii, types, active,
+                                         self.cand_start, self.cand_tri, g.x, g.n, g.bary,
+                                         self.tri_mesh, self.result, self.props,
+                                         self.history))
+
+    # ---- state ----------------------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The mesh keys of a state dict (rows sorted by stable id, then triangle)."""
+        owner = np.repeat(self._ids_at_build, np.diff(self.cand_start)) \
+            if len(self.cand_tri) else np.empty(0, np.int64)
+        order = np.lexsort((self.cand_tri, owner))
+        return {"mesh_contacts": np.ascontiguousarray(
+                    np.stack([owner[order], self.cand_tri[order]], axis=1).astype(np.int64)
+                    .reshape(-1, 2)),
+                "mesh_springs": np.ascontiguousarray(self.history[order]).reshape(-1, 3),
+                "mesh_results": np.ascontiguousarray(self.result[order]).reshape(
+                    -1, RESULT_COLUMNS),
+                "mesh_reference": self.reference.copy().reshape(-1, 3)}
+
+    def validate_state(self, arrays: dict[str, np.ndarray], n: int) -> None:
+        """Checks of the mesh keys beyond shape and dtype (ValueError naming the key)."""
+        contacts = arrays["mesh_contacts"]
+        if len(contacts):
+            if contacts[:, 0].min() < 0 or contacts[:, 0].max() >= n:
+                raise ValueError("state['mesh_contacts'][:, 0] must hold stable ids in [0, N)")
+            if contacts[:, 1].min() < 0 or contacts[:, 1].max() >= self.n_tri:
+                raise ValueError(f"state['mesh_contacts'][:, 1] must hold triangle indices "
+                                 f"in [0, {self.n_tri})")
+            key = contacts[:, 0] * max(self.n_tri, 1) + contacts[:, 1]
+            if np.any(np.diff(key) <= 0):
+                raise ValueError("state['mesh_contacts'] rows must be unique and sorted")
+        touch = arrays["mesh_results"][:, 6] if len(contacts) else np.zeros(0)
+        if np.any((touch != 0.0) & (touch != 1.0)):
+            raise ValueError("state['mesh_results'][:, 6] must be 0 or 1")
+
+    def load_state(self, arrays: dict[str, np.ndarray], ids: np.ndarray, pairs: Any) -> None:
+        """Take the mesh keys of a (validated) state; ``ids`` is the new internal order."""
+        contacts = arrays["mesh_contacts"]
+        n = len(ids)
+        index = np.empty(n, np.int64)
+        index[ids] = np.arange(n, dtype=np.int64)
+        row = index[contacts[:, 0]]
+        order = np.argsort(row, kind="stable")
+        self.cand_start = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=n))]
+                                         ).astype(np.int64)
+        self.cand_tri = np.ascontiguousarray(contacts[order, 1])
+        self.history = np.ascontiguousarray(arrays["mesh_springs"][order])
+        self.result = np.ascontiguousarray(arrays["mesh_results"][order])
+        self._ids_at_build = ids.copy()
+        self.reference = np.ascontiguousarray(arrays["mesh_reference"])
+        if self.meshes:
+            self._ref = _Geometry(self.reference, self.tri_vertex)
+        self._binned_cell = None
+        self._pairs_seen = pairs
+        self._pending = None
+        self._geometry_time = None
+

@@ -1,0 +1,548 @@
+"""Sphere–triangle contacts, as LIGGGHTS ``fix wall/gran`` with ``fix mesh/surface``.
+
+Geometry (``src/tri_mesh_I.h``, ``TriMesh::resolveTriSphereContactBary``)
+--------------------------------------------------------------------------
+The sphere touches a triangle at the point ``q`` of the triangle closest to its
+centre ``c``: in the face interior when every barycentric coordinate of the
+centre's projection is above ``-BARY_TOL`` (the face band, as LIGGGHTS'
+``bary > -precision``; its tolerance is scale-dependent, ours relative), else
+on an edge or at a corner (the nearest of the three clamped edge segments).
+Contact when ``|c - q| < r``; then, exactly as a plane wall
+(:mod:`grainsim.physics.walls`): ``delta = r - |c - q|``, ``en`` from ``q`` to
+``c``, ``R* = r``, ``m* = m``, the mesh material mixed with the particle's,
+contact radius ``cr = r - delta / 2``, relative velocity
+``v_i - v_wall(q) - cr w_i x en`` with the wall velocity of a moving mesh at
+``q``, torque ``-cr (en x Ft)``, the same force law
+(:func:`grainsim.physics.contact_models.contact_force`) and a tangential
+spring per (particle, triangle) contact, projected onto the current tangent
+plane every step.
+
+One contact on a triangulated surface (``src/surface_mesh_I.h``)
+----------------------------------------------------------------
+Each triangle carries ``edge_active`` and ``corner_active`` flags, set once
+from the mesh at rest (rigid motion keeps them), following LIGGGHTS'
+``SurfaceMesh::buildNeighbours``, ``handleSharedEdge`` and ``handleCorner``:
+
+- an edge shared by two coplanar triangles (``|n_a . n_b| >= CURVATURE``,
+  LIGGGHTS' ``curvature_ = 1 - EPSILON_CURVATURE``, ``1 - 1e-5``) is inactive
+  on both; shared by two non-coplanar ones, it is active on the one with the
+  larger index only; an edge of one triangle (a boundary) is active;
+- a corner is inactive when two of the edges meeting there are colinear
+  (a point on a straight crease or in a plane) or no edge meeting there is
+  active; otherwise it is active on the triangle of largest index sharing it.
+
+A contact whose closest point lies on an inactive edge or corner is dropped
+(``skip_inactive`` in ``resolveEdgeContactBary`` / ``resolveCornerContactBary``):
+the neighbour owning it, or whose face covers it, gives that contact.
+
+Within the face band two coplanar neighbours can both report a face contact
+(a sphere right above their shared edge or vertex).  LIGGGHTS keeps the
+contact that existed first and copies the spring of a coplanar neighbour to a
+new face contact (``FixContactHistoryMesh::handleContact``,
+``coplanarContactAlready``, ``checkCoplanarContactHistory`` in
+``src/fix_contact_history_mesh_I.h``; ``areCoplanarNodeNeighs``: coplanar
+triangles sharing a vertex).  Which contact existed first depends there on
+processing order; here the rule depends on the state only: the face contact
+of the smallest global triangle index wins, a coplanar node-neighbour's face
+contact is dropped, and a new face contact (zero spring) takes the spring of
+the first coplanar node-neighbour that had one at the previous step.  So a
+sphere resting or rolling on a triangulated plane feels exactly one contact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .contact_models import contact_force, spring_energy
+
+__all__ = ["BARY_TOL", "CURVATURE", "FACE", "feature_flags", "triangle_geometry",
+           "candidate_distances", "closest_point", "true_distance_sq", "mesh_contact_forces",
+           "mesh_elastic_energy", "RESULT_COLUMNS"]
+
+#: Face band: barycentric coordinates above ``-BARY_TOL`` count as inside.
+BARY_TOL = 1e-9
+#: Two triangles are coplanar when ``|n_a . n_b| >= CURVATURE`` (LIGGGHTS' default).
+CURVATURE = 1.0 - 1e-5
+#: Feature codes of :func:`closest_point`: face, edge k = 1 + k, corner k = 4 + k.
+FACE = 0
+#: Columns of the per-candidate results: force on the particle (3), contact point (3), touch.
+RESULT_COLUMNS = 7
+
+
+def feature_flags(vertices: np.ndarray, triangles: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """LIGGGHTS' edge and corner activity of each triangle (see the module docstring).
+
+    Edge ``k`` of a triangle runs from its node ``k`` to node ``k + 1`` (mod 3),
+    corner ``k`` is node ``k``, as in LIGGGHTS.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    triangles : (T, 3) int64
+        Vertex indices (duplicates already merged).
+
+    Returns
+    -------
+    edge_active, corner_active : (T, 3) bool
+    """
+    t = triangles.shape[0]
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    edge_active = np.ones((t, 3), np.bool_)
+    corner_active = np.ones((t, 3), np.bool_)
+    # Shared edges, pair by pair in LIGGGHTS' order (i against every earlier j).
+    edges: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for i in range(t):
+        for k in range(3):
+            key = tuple(sorted((int(triangles[i, k]), int(triangles[i, (k + 1) % 3]))))
+            for j, jk in edges.get(key, ()):
+                coplanar = abs(float(normal[i] @ normal[j])) >= CURVATURE
+                if coplanar:
+                    edge_active[i, k] = False
+                    edge_active[j, jk] = False
+                else:  # active on the larger index only
+                    edge_active[j, jk] = False
+                    edge_active[i, k] = True
+            edges.setdefault(key, []).append((i, k))
+    # Corners: all triangles sharing the vertex.
+    around: dict[int, list[tuple[int, int]]] = {}
+    for i in range(t):
+        for k in range(3):
+            around.setdefault(int(triangles[i, k]), []).append((i, k))
+    for node, members in around.items():
+        vecs, ends, any_active = [], [], False
+        for i, k in members:
+            nxt, prv = int(triangles[i, (k + 1) % 3]), int(triangles[i, (k + 2) % 3])
+            for other in (nxt, prv):
+                d = vertices[other] - vertices[node]
+                vecs.append(d / np.linalg.norm(d))
+                ends.append(other)
+            any_active |= bool(edge_active[i, k] or edge_active[i, (k + 2) % 3])
+        colinear = False
+        for p in range(len(vecs)):
+            for q in range(p + 1, len(vecs)):
+                if ends[p] != ends[q] and abs(float(vecs[p] @ vecs[q])) > CURVATURE:
+                    colinear = True
+        top = max(i for i, _ in members)
+        for i, k in members:
+            corner_active[i, k] = (not colinear) and any_active and i == top
+    return edge_active, corner_active
+
+
+@njit(cache=True, parallel=True)
+def triangle_geometry(vertices, tri_vertex, tri_x, tri_n, tri_bary, tri_lo, tri_hi, tri_slack):
+    """Per-triangle data at the current vertex positions.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        All meshes' vertices, concatenated (m).
+    tri_vertex : (T, 3) int64
+        Global vertex indices of each triangle.
+    tri_x : (T, 3, 3) float64, out
+        Corner positions.
+    tri_n : (T, 3) float64, out
+        Unit normal ``(b - a) x (c - a)`` normalised.
+    tri_bary : (T, 4) float64, out
+        ``e1.e1, e1.e2, e2.e2, 1 / det`` with ``e1 = b - a``, ``e2 = c - a``.
+    tri_lo, tri_hi : (T, 3) float64, out
+        Bounding box.
+    tri_slack : (T,) float64, out
+        ``BARY_TOL`` times twice the bounding radius: how much closer than the
+        true distance the face band can report a centre.
+    """
+    for t in prange(tri_vertex.shape[0]):
+        for k in range(3):
+            for d in range(3):
+                tri_x[t, k, d] = vertices[tri_vertex[t, k], d]
+        e1x = tri_x[t, 1, 0] - tri_x[t, 0, 0]
+        e1y = tri_x[t, 1, 1] - tri_x[t, 0, 1]
+        e1z = tri_x[t, 1, 2] - tri_x[t, 0, 2]
+        e2x = tri_x[t, 2, 0] - tri_x[t, 0, 0]
+        e2y = tri_x[t, 2, 1] - tri_x[t, 0, 1]
+        e2z = tri_x[t, 2, 2] - tri_x[t, 0, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+        tri_n[t, 0] = nx * inv
+        tri_n[t, 1] = ny * inv
+        tri_n[t, 2] = nz * inv
+        d00 = e1x * e1x + e1y * e1y + e1z * e1z
+        d01 = e1x * e2x + e1y * e2y + e1z * e2z
+        d11 = e2x * e2x + e2y * e2y + e2z * e2z
+        tri_bary[t, 0] = d00
+        tri_bary[t, 1] = d01
+        tri_bary[t, 2] = d11
+        tri_bary[t, 3] = 1.0 / (d00 * d11 - d01 * d01)
+        rb = 0.0
+        for d in range(3):
+            lo = min(tri_x[t, 0, d], min(tri_x[t, 1, d], tri_x[t, 2, d]))
+            hi = max(tri_x[t, 0, d], max(tri_x[t, 1, d], tri_x[t, 2, d]))
+            tri_lo[t, d] = lo
+            tri_hi[t, d] = hi
+        cx = (tri_x[t, 0, 0] + tri_x[t, 1, 0] + tri_x[t, 2, 0]) / 3.0
+        cy = (tri_x[t, 0, 1] + tri_x[t, 1, 1] + tri_x[t, 2, 1]) / 3.0
+        cz = (tri_x[t, 0, 2] + tri_x[t, 1, 2] + tri_x[t, 2, 2]) / 3.0
+        for k in range(3):
+            dx = tri_x[t, k, 0] - cx
+            dy = tri_x[t, k, 1] - cy
+            dz = tri_x[t, k, 2] - cz
+            rb = max(rb, np.sqrt(dx * dx + dy * dy + dz * dz))
+        tri_slack[t] = BARY_TOL * 2.0 * rb * 1.0000001
+
+
+@njit(cache=True, inline="always")
+def _segment(px, py, pz, ax, ay, az, bx, by, bz):
+    """Closest point of segment ab to p: parameter s in [0, 1], point, squared distance."""
+    ex = bx - ax
+    ey = by - ay
+    ez = bz - az
+    ee = ex * ex + ey * ey + ez * ez
+    s = ((px - ax) * ex + (py - ay) * ey + (pz - az) * ez) / ee
+    s = min(max(s, 0.0), 1.0)
+    qx = ax + s * ex
+    qy = ay + s * ey
+    qz = az + s * ez
+    dx = px - qx
+    dy = py - qy
+    dz = pz - qz
+    return s, qx, qy, qz, dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always")
+def _edges_closest(t, px, py, pz, tri_x):
+    best = np.inf
+    feature = 1
+    bx = 0.0
+    by = 0.0
+    bz = 0.0
+    for k in range(3):
+        k1 = (k + 1) % 3
+        s, qx, qy, qz, d2 = _segment(px, py, pz, tri_x[t, k, 0], tri_x[t, k, 1],
+                                     tri_x[t, k, 2], tri_x[t, k1, 0], tri_x[t, k1, 1],
+                                     tri_x[t, k1, 2])
+        if d2 < best:
+            best = d2
+            bx = qx
+            by = qy
+            bz = qz
+            if s <= 0.0:
+                feature = 4 + k
+            elif s >= 1.0:
+                feature = 4 + k1
+            else:
+                feature = 1 + k
+    return feature, bx, by, bz, best
+
+
+@njit(cache=True, inline="always")
+def closest_point(t, px, py, pz, tri_x, tri_n, tri_bary):
+    """Closest point of triangle ``t`` to ``p``, with the LIGGGHTS face band.
+
+    Returns
+    -------
+    feature : int
+        :data:`FACE`, ``1 + k`` for edge k, ``4 + k`` for corner k.
+    qx, qy, qz : float
+        The point.
+    dist_sq : float
+        ``|p - q|^2`` (in the face band, the squared distance to the plane).
+    """
+    ax = tri_x[t, 0, 0]
+    ay = tri_x[t, 0, 1]
+    az = tri_x[t, 0, 2]
+    wx = px - ax
+    wy = py - ay
+    wz = pz - az
+    e1x = tri_x[t, 1, 0] - ax
+    e1y = tri_x[t, 1, 1] - ay
+    e1z = tri_x[t, 1, 2] - az
+    e2x = tri_x[t, 2, 0] - ax
+    e2y = tri_x[t, 2, 1] - ay
+    e2z = tri_x[t, 2, 2] - az
+    d20 = wx * e1x + wy * e1y + wz * e1z
+    d21 = wx * e2x + wy * e2y + wz * e2z
+    inv = tri_bary[t, 3]
+    b1 = (tri_bary[t, 2] * d20 - tri_bary[t, 1] * d21) * inv
+    b2 = (tri_bary[t, 0] * d21 - tri_bary[t, 1] * d20) * inv
+    b0 = 1.0 - b1 - b2
+    if b0 > -BARY_TOL and b1 > -BARY_TOL and b2 > -BARY_TOL:
+        dn = wx * tri_n[t, 0] + wy * tri_n[t, 1] + wz * tri_n[t, 2]
+        qx = px - dn * tri_n[t, 0]
+        qy = py - dn * tri_n[t, 1]
+        qz = pz - dn * tri_n[t, 2]
+        return FACE, qx, qy, qz, dn * dn
+    return _edges_closest(t, px, py, pz, tri_x)
+
+
+@njit(cache=True, inline="always")
+def true_distance_sq(t, px, py, pz, tri_x, tri_n, tri_bary):
+    """Exact squared distance from ``p`` to triangle ``t`` (no face band)."""
+    ax = tri_x[t, 0, 0]
+    ay = tri_x[t, 0, 1]
+    az = tri_x[t, 0, 2]
+    wx = px - ax
+    wy = py - ay
+    wz = pz - az
+    d20 = wx * (tri_x[t, 1, 0] - ax) + wy * (tri_x[t, 1, 1] - ay) + wz * (tri_x[t, 1, 2] - az)
+    d21 = wx * (tri_x[t, 2, 0] - ax) + wy * (tri_x[t, 2, 1] - ay) + wz * (tri_x[t, 2, 2] - az)
+    inv = tri_bary[t, 3]
+    b1 = (tri_bary[t, 2] * d20 - tri_bary[t, 1] * d21) * inv
+    b2 = (tri_bary[t, 0] * d21 - tri_bary[t, 1] * d20) * inv
+    if b1 >= 0.0 and b2 >= 0.0 and b1 + b2 <= 1.0:
+        dn = wx * tri_n[t, 0] + wy * tri_n[t, 1] + wz * tri_n[t, 2]
+        return dn * dn
+    return _edges_closest(t, px, py, pz, tri_x)[4]
+
+
+@njit(cache=True, inline="always")
+def _active_feature(t, feature, edge_active, corner_active):
+    if feature == FACE:
+        return True
+    if feature < 4:
+        return edge_active[t, feature - 1]
+    return corner_active[t, feature - 4]
+
+
+@njit(cache=True, inline="always")
+def _coplanar_node_neighbors(a, b, tri_vertex, tri_n):
+    """LIGGGHTS' ``areCoplanarNodeNeighs``: share a vertex and ``|n_a . n_b| > CURVATURE``."""
+    shared = False
+    for k in range(3):
+        for m in range(3):
+            if tri_vertex[a, k] == tri_vertex[b, m]:
+                shared = True
+    if not shared:
+        return False
+    dot = tri_n[a, 0] * tri_n[b, 0] + tri_n[a, 1] * tri_n[b, 1] + tri_n[a, 2] * tri_n[b, 2]
+    return abs(dot) > CURVATURE
+
+
+@njit(cache=True, inline="always")
+def _has_spring(history, c):
+    return history[c, 0] != 0.0 or history[c, 1] != 0.0 or history[c, 2] != 0.0
+
+
+@njit(cache=True, parallel=True)
+def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, types, active,
+                        cand_start, cand_tri, tri_x, tri_n, tri_bary, tri_vertex, tri_mesh,
+                        edge_active, corner_active, mesh_velocity, mesh_omega, mesh_center,
+                        mesh_props, dt, update, history_in, history_out, status, result,
+                        wall_flag, wall_springs, wall_force, wall_torque, wall_ratio):
+    """Forces of every candidate (particle, triangle) contact, summed per particle.
+
+    Each particle visits its candidates in increasing global triangle index
+    (``cand_tri`` is sorted per particle), so the sum and the one-contact rule
+    (module docstring) depend on the state only.  The particle's mesh total is
+    added to its walls' total (:func:`grainsim.physics.walls.wall_forces_sparse`
+    ran before): a particle touching a mesh but no wall gets ``wall_flag``
+    set, zero wall springs and the mesh total as its "walls" term, which
+    :func:`grainsim.physics.integrator.gather_kick` adds before gravity.
+
+    Parameters
+    ----------
+    model : int
+    positions, velocities, omegas : (N, 3) float64
+    radii, masses : (N,) float64
+    types : (N,) int64
+    active : (N,) bool
+    cand_start : (N + 1,) int64
+        CSR offsets of each internal particle's candidates.
+    cand_tri : (C,) int64
+        Global triangle index of each candidate.
+    tri_x, tri_n, tri_bary : from :func:`triangle_geometry`
+    tri_vertex : (T, 3) int64
+    tri_mesh : (T,) int64
+        Mesh of each triangle.
+    edge_active, corner_active : (T, 3) bool
+    mesh_velocity, mesh_omega, mesh_center : (M, 3) float64
+        Rigid motion of each mesh now: wall velocity at ``q`` is
+        ``velocity + omega x (q - center)``.
+    mesh_props : (M, 6, T_types + 1, T_types) float64
+        Packed property tables per mesh; row ``T_types`` is that mesh's material.
+    dt : float
+    update : bool
+    history_in, history_out : (C, 3) float64
+        Springs before and after this step.
+    status : (C,) int8, out
+        0 no contact, 1 face contact, 2 edge or corner contact.
+    result : (C, RESULT_COLUMNS) float64, out
+        Force on the particle, the contact point ``c - cr en`` and 1.0 for a
+        contact; zeros otherwise.
+    wall_flag, wall_springs, wall_force, wall_torque, wall_ratio
+        The wall pass's per-particle results, updated in place.
+    """
+    n = positions.shape[0]
+    wall_row = mesh_props.shape[2] - 1
+    for i in prange(n):
+        lo = cand_start[i]
+        hi = cand_start[i + 1]
+        if lo == hi:
+            continue
+        f1 = 0.0
+        f2 = 0.0
+        f3 = 0.0
+        t1 = 0.0
+        t2 = 0.0
+        t3 = 0.0
+        worst = -1.0
+        touched = False
+        radius = radii[i]
+        px = positions[i, 0]
+        py = positions[i, 1]
+        pz = positions[i, 2]
+        for c in range(lo, hi):
+            status[c] = 0
+            history_out[c, 0] = 0.0
+            history_out[c, 1] = 0.0
+            history_out[c, 2] = 0.0
+            for k in range(RESULT_COLUMNS):
+                result[c, k] = 0.0
+            if not active[i]:
+                continue
+            t = cand_tri[c]
+            feature, qx, qy, qz, _ = closest_point(t, px, py, pz, tri_x, tri_n, tri_bary)
+            # delta vector from q to the centre; en = d / (r - deltan), as the plane walls.
+            d1 = px - qx
+            d2 = py - qy
+            d3 = pz - qz
+            dist_sq = d1 * d1 + d2 * d2 + d3 * d3
+            if not (dist_sq < radius * radius):
+                continue
+            if not _active_feature(t, feature, edge_active, corner_active):
+                continue
+            h1 = history_in[c, 0]
+            h2 = history_in[c, 1]
+            h3 = history_in[c, 2]
+            if feature == FACE:
+                dropped = False
+                for e in range(lo, c):
+                    if status[e] == 1 and _coplanar_node_neighbors(t, cand_tri[e], tri_vertex,
+                                                                   tri_n):
+                        dropped = True
+                        break
+                if dropped:
+                    continue
+                if not _has_spring(history_in, c):
+                    for e in range(lo, hi):
+                        if e != c and _has_spring(history_in, e) and \
+                                _coplanar_node_neighbors(t, cand_tri[e], tri_vertex, tri_n):
+                            h1 = history_in[e, 0]
+                            h2 = history_in[e, 1]
+                            h3 = history_in[e, 2]
+                            break
+            m = tri_mesh[t]
+            dist = np.sqrt(dist_sq)
+            deltan = radius - dist
+            rr = radius - deltan
+            rinv = 1.0 / rr
+            enx = d1 * rinv
+            eny = d2 * rinv
+            enz = d3 * rinv
+            cr = radius - 0.5 * deltan
+            # Wall velocity at q (rigid motion of the mesh).
+            ox = qx - mesh_center[m, 0]
+            oy = qy - mesh_center[m, 1]
+            oz = qz - mesh_center[m, 2]
+            vw1 = mesh_velocity[m, 0] + (mesh_omega[m, 1] * oz - mesh_omega[m, 2] * oy)
+            vw2 = mesh_velocity[m, 1] + (mesh_omega[m, 2] * ox - mesh_omega[m, 0] * oz)
+            vw3 = mesh_velocity[m, 2] + (mesh_omega[m, 0] * oy - mesh_omega[m, 1] * ox)
+            vr1 = velocities[i, 0] - vw1
+            vr2 = velocities[i, 1] - vw2
+            vr3 = velocities[i, 2] - vw3
+            vn = vr1 * enx + vr2 * eny + vr3 * enz
+            vt1 = vr1 - vn * enx
+            vt2 = vr2 - vn * eny
+            vt3 = vr3 - vn * enz
+            wr1 = cr * omegas[i, 0] * rinv
+            wr2 = cr * omegas[i, 1] * rinv
+            wr3 = cr * omegas[i, 2] * rinv
+            vtr1 = vt1 - (d3 * wr2 - d2 * wr3)
+            vtr2 = vt2 - (d1 * wr3 - d3 * wr1)
+            vtr3 = vt3 - (d2 * wr1 - d1 * wr2)
+            fn, ft1, ft2, ft3, s1, s2, s3 = contact_force(
+                model, deltan, enx, eny, enz, vn, vtr1, vtr2, vtr3, h1, h2, h3,
+                radius, masses[i], mesh_props[m], wall_row, types[i], dt, update)
+            g1 = fn * enx + ft1
+            g2 = fn * eny + ft2
+            g3 = fn * enz + ft3
+            f1 += g1
+            f2 += g2
+            f3 += g3
+            t1 += -cr * (eny * ft3 - enz * ft2)
+            t2 += -cr * (enz * ft1 - enx * ft3)
+            t3 += -cr * (enx * ft2 - eny * ft1)
+            worst = max(worst, deltan / radius)
+            touched = True
+            status[c] = 1 if feature == FACE else 2
+            history_out[c, 0] = s1
+            history_out[c, 1] = s2
+            history_out[c, 2] = s3
+            result[c, 0] = g1
+            result[c, 1] = g2
+            result[c, 2] = g3
+            result[c, 3] = px - cr * enx
+            result[c, 4] = py - cr * eny
+            result[c, 5] = pz - cr * enz
+            result[c, 6] = 1.0
+        if not touched:
+            continue
+        if not wall_flag[i]:
+            wall_flag[i] = True
+            for w in range(wall_springs.shape[1]):
+                for k in range(3):
+                    wall_springs[i, w, k] = 0.0
+            wall_force[i, 0] = f1
+            wall_force[i, 1] = f2
+            wall_force[i, 2] = f3
+            wall_torque[i, 0] = t1
+            wall_torque[i, 1] = t2
+            wall_torque[i, 2] = t3
+            wall_ratio[i] = worst
+        else:
+            wall_force[i, 0] += f1
+            wall_force[i, 1] += f2
+            wall_force[i, 2] += f3
+            wall_torque[i, 0] += t1
+            wall_torque[i, 1] += t2
+            wall_torque[i, 2] += t3
+            wall_ratio[i] = max(wall_ratio[i], worst)
+
+
+@njit(cache=True)
+def mesh_elastic_energy(model, order, positions, radii, types, active, cand_start, cand_tri,
+                        tri_x, tri_n, tri_bary, tri_mesh, result, mesh_props, history):
+    """Elastic energy (J) of the mesh contacts of the last step, particles summed in ``order``."""
+    total = 0.0
+    wall_row = mesh_props.shape[2] - 1
+    for k in range(order.shape[0]):
+        i = order[k]
+        if not active[i]:
+            continue
+        for c in range(cand_start[i], cand_start[i + 1]):
+            if result[c, 6] != 1.0:
+                continue
+            t = cand_tri[c]
+            _, qx, qy, qz, _ = closest_point(t, positions[i, 0], positions[i, 1],
+                                             positions[i, 2], tri_x, tri_n, tri_bary)
+            d1 = positions[i, 0] - qx
+            d2 = positions[i, 1] - qy
+            d3 = positions[i, 2] - qz
+            dist = np.sqrt(d1 * d1 + d2 * d2 + d3 * d3)
+            total += spring_energy(model, radii[i] - dist, radii[i],
+                                   mesh_props[tri_mesh[t]], wall_row, types[i],
+                                   history[c, 0], history[c, 1], history[c, 2])
+    return total
+
+
+@njit(cache=True)
+def candidate_distances(positions, owner, tri, tri_x, tri_n, tri_bary, out):
+    """``out[k]``: exact squared distance of particle ``owner[k]`` to triangle ``tri[k]``."""
+    for k in range(owner.shape[0]):
+        i = owner[k]
+        out[k] = true_distance_sq(tri[k], positions[i, 0], positions[i, 1], positions[i, 2],
+                                  tri_x, tri_n, tri_bary)
