@@ -200,3 +200,18 @@ def test_grid_candidates_equal_brute_force(seed, tri_size, radius, margin, cell)
                                       geometry.n, geometry.bary, geometry.slack)
     np.testing.assert_array_equal(start, b_start)
     np.testing.assert_array_equal(tri, b_tri)
+
+
+def test_log_has_columns_per_mesh(tmp_path):
+    sim = on_plane(3.37 * CELL, 3.11 * CELL)
+    log = sim.add_writer(grainsim.LogWriter(tmp_path / "log.csv"), 2000)
+    sim.run(6000)
+    header, *rows = log.text.strip().split("\n")
+    columns = header.split(",")
+    for what in ("fx", "fy", "fz", "tx", "ty", "tz", "contacts"):
+        assert f"mesh_floor_{what}" in columns
+    last = dict(zip(columns, rows[-1].split(",")))
+    weight = float(sim.masses[0]) * 9.81
+    assert abs(float(last["mesh_floor_fz"]) + weight) <= 1e-3 * weight
+    assert last["mesh_floor_contacts"] == "1"
+    assert "seconds_meshes" in columns

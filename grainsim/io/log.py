@@ -17,6 +17,10 @@ Log columns (one row each time the writer runs, SI units):
 - ``insertion_<name>_count``, ``insertion_<name>_mass`` (kg),
   ``insertion_<name>_missed`` for each insertion: inserted so far, and the
   particles due that could not be placed (summed over batches);
+- ``mesh_<name>_fx``, ``_fy``, ``_fz`` (N), ``mesh_<name>_tx``, ``_ty``, ``_tz``
+  (N m) and ``mesh_<name>_contacts`` for each mesh: the force and torque the
+  particles exert on it (:meth:`grainsim.Simulation.mesh_forces`, torque about
+  its documented point);
 - ``frozen_force_x``, ``_y``, ``_z`` (N) when some particles are frozen: the
   force of contacts and walls on them together
   (:meth:`grainsim.Simulation.frozen_force`);
@@ -44,7 +48,7 @@ __all__ = ["LogWriter", "log_columns", "log_row", "timing_summary"]
 
 def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
                 outlets: Sequence[str] = (), insertions: Sequence[str] = (),
-                frozen: bool = False) -> list[str]:
+                frozen: bool = False, meshes: Sequence[str] = ()) -> list[str]:
     """Column names of the log for these walls, phases, outlet and insertion names."""
     columns = ["step", "time", "kinetic", "rotational", "potential", "elastic", "total_energy",
                "contacts", "coordination", "active", "left", "rebuilds"]
@@ -54,6 +58,8 @@ def log_columns(walls: Sequence[str], phases: Sequence[str] = PHASES,
         columns += [f"outlet_{name}_{what}" for what in OUTLET_COLUMNS]
     for name in insertions:
         columns += [f"insertion_{name}_{what}" for what in INSERTION_COLUMNS]
+    for name in meshes:
+        columns += [f"mesh_{name}_{what}" for what in MESH_COLUMNS]
     if frozen:
         columns += [f"frozen_force_{axis}" for axis in "xyz"]
     columns += [f"seconds_{phase}" for phase in phases] + ["wall_seconds"]
@@ -65,6 +71,8 @@ OUTLET_COLUMNS = ("count", "mass", "rate", "mass_rate")
 #: Per-insertion log columns, after ``insertion_<name>_`` (keys of
 #: :meth:`grainsim.Simulation.insertion_totals`).
 INSERTION_COLUMNS = ("count", "mass", "missed")
+#: Per-mesh log columns, after ``mesh_<name>_``.
+MESH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz", "contacts")
 
 
 def log_row(sim: Simulation) -> dict[str, Any]:
@@ -86,6 +94,11 @@ def log_row(sim: Simulation) -> dict[str, Any]:
     for name, totals in sim.insertion_totals().items():
         for what in INSERTION_COLUMNS:
             row[f"insertion_{name}_{what}"] = totals[what]
+    for name, totals in sim.mesh_forces().items():
+        for k, axis in enumerate("xyz"):
+            row[f"mesh_{name}_f{axis}"] = float(totals["force"][k])
+            row[f"mesh_{name}_t{axis}"] = float(totals["torque"][k])
+        row[f"mesh_{name}_contacts"] = totals["contacts"]
     for axis, value in zip("xyz", sim.frozen_force()):
         row[f"frozen_force_{axis}"] = float(value)
     for phase in PHASES:
@@ -154,7 +167,7 @@ class LogWriter:
         self._outlets = [name for name, _ in sim.outlets]
         self.columns = log_columns(sim.box.walls, outlets=self._outlets,
                                    insertions=[name for name, _ in sim.insertions],
-                                   frozen=bool(sim.frozen.any()))
+                                   frozen=bool(sim.frozen.any()), meshes=sim.mesh_names)
         header = ",".join(self.columns) + "\n"
         if self.existing is not None and not self.existing.startswith(header):
             raise ValueError(f"{self.path}: the log to resume has other columns than this run")
