@@ -85,6 +85,14 @@ or generated:
     ``every`` (100 steps), ``seed`` (0), ``attempts`` (50).
 ``[[outlets]]`` (any number; :class:`grainsim.Outlet`)
     ``region = { lo = [..], hi = [..] }`` (m), required; ``name`` optional.
+``[[meshes]]`` (any number; :class:`grainsim.Mesh`, triangle-mesh walls)
+    ``file`` (an STL or any surface file meshio reads, relative to the scene
+    file; ``scale`` multiplies its coordinates, e.g. 1e-3 for mm) or ``shape``
+    (``"cylinder"``, ``"funnel"``, ``"plate_with_hole"``) with ``params`` (the
+    keyword arguments of :func:`grainsim.mesh.cylinder`, ...), one of the two;
+    ``name`` (default ``mesh<k>``), ``material`` (a ``[materials]`` name;
+    default the walls'), ``move = [vx, vy, vz]`` (m/s), ``rotate = { point,
+    axis, angular_velocity }`` (rad/s, right-hand rule), ``merge_tolerance`` (m).
 
 Any unknown key, wrong type, missing required value or impossible geometry is
 a :class:`~grainsim.io.errors.SceneError` naming the file, line and key.
@@ -124,6 +132,7 @@ from .scene_schema import (
     SceneContext,
     insertion_from_spec,
     key_lines,
+    mesh_from_spec,
     outlet_from_spec,
     validate_config,
 )
@@ -186,6 +195,7 @@ class Scene:
             options["wall_material"] = materials[physics["wall_material"]]
         options["outlets"] = [outlet_from_spec(o) for o in c.get("outlets", [])]
         options["insertions"] = [insertion_from_spec(i) for i in c.get("insertions", [])]
+        options["meshes"] = [mesh_from_spec(m, c["materials"]) for m in c.get("meshes", [])]
         return options
 
     def build_simulation(self) -> Simulation:

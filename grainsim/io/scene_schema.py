@@ -19,6 +19,7 @@ import numpy as np
 
 from ..contact import GRIDS
 from ..insertion import Insertion
+from ..mesh import Mesh
 from ..observables import validate_region
 from ..outlets import Outlet
 from ..packing import DISTRIBUTIONS
@@ -30,7 +31,7 @@ __all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "insertion_from_sp
            "key_lines", "outlet_from_spec", "validate_config"]
 
 _TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output", "insertions",
-           "outlets")
+           "outlets", "meshes")
 _INSERTION_KEYS = ("region", "rate", "mass_rate", "count", "mass", "radius", "velocity",
                    "velocity_spread", "type", "start", "stop", "every", "seed", "attempts",
                    "name")
@@ -481,6 +482,93 @@ def outlet_from_spec(spec: dict) -> Outlet:
     return Outlet((spec["region"]["lo"], spec["region"]["hi"]), name=spec.get("name"))
 
 
+# ---- [[meshes]] ----------------------------------------------------------------------------
+_MESH_KEYS = ("file", "shape", "params", "scale", "name", "material", "move", "rotate",
+              "merge_tolerance")
+#: Generated shapes: name -> (function name in grainsim.mesh, allowed params, required params).
+MESH_SHAPES = {
+    "cylinder": ("cylinder", ("radius", "length", "segments", "rings", "center", "axis",
+                              "closed"), ("radius", "length")),
+    "funnel": ("funnel", ("top_radius", "orifice_radius", "height", "segments", "rings",
+                          "wall_height", "orifice_z", "center"),
+               ("top_radius", "orifice_radius", "height")),
+    "plate_with_hole": ("plate_with_hole", ("size", "hole", "center", "hole_center"),
+                        ("size", "hole")),
+}
+
+
+def _meshes(ctx: SceneContext, raw: Any, materials: dict) -> list[dict]:
+    """``[[meshes]]`` tables, checked by building each :class:`grainsim.Mesh`."""
+    if not isinstance(raw, list):
+        raise ctx.error("meshes", "expected an array of tables ([[meshes]])")
+    out = []
+    for k, item in enumerate(raw):
+        key = f"meshes[{k}]"
+        spec = dict(_table(ctx, key, item, _MESH_KEYS))
+        if ("file" in spec) == ("shape" in spec):
+            raise ctx.error(key, "give exactly one of file (an STL or other surface file) "
+                                 f"and shape (one of {list(MESH_SHAPES)})")
+        if "file" in spec:
+            if "params" in spec:
+                raise ctx.error(f"{key}.params", "params belong to a generated shape")
+            name = _string(ctx, f"{key}.file", spec["file"])
+            base = ctx.path.parent if ctx.path is not None else Path.cwd()
+            spec["file"] = str((base / name).resolve())
+        else:
+            shape = _string(ctx, f"{key}.shape", spec["shape"], tuple(MESH_SHAPES))
+            _, allowed, required = MESH_SHAPES[shape]
+            spec["params"] = dict(_table(ctx, f"{key}.params", spec.get("params", {}), allowed,
+                                         required))
+            if "scale" in spec:
+                raise ctx.error(f"{key}.scale", "scale applies to a mesh file")
+        if "scale" in spec:
+            spec["scale"] = _number(ctx, f"{key}.scale", spec["scale"], positive=True)
+        if "material" in spec:
+            spec["material"] = _string(ctx, f"{key}.material", spec["material"],
+                                       tuple(materials))
+        if "move" in spec:
+            spec["move"] = _vector(ctx, f"{key}.move", spec["move"])
+        if "rotate" in spec:
+            rot = _table(ctx, f"{key}.rotate", spec["rotate"],
+                         ("point", "axis", "angular_velocity"),
+                         ("point", "axis", "angular_velocity"))
+            spec["rotate"] = {"point": _vector(ctx, f"{key}.rotate.point", rot["point"]),
+                              "axis": _vector(ctx, f"{key}.rotate.axis", rot["axis"]),
+                              "angular_velocity": _number(ctx, f"{key}.rotate.angular_velocity",
+                                                          rot["angular_velocity"])}
+        if "name" not in spec:
+            spec["name"] = f"mesh{k}"
+        try:
+            mesh_from_spec(spec, materials)
+        except (TypeError, ValueError) as error:
+            raise ctx.error(key, str(error)) from None
+        out.append(spec)
+    return out
+
+
+def mesh_from_spec(spec: dict, materials: dict) -> Mesh:
+    """The :class:`grainsim.Mesh` of a validated ``[[meshes]]`` table.
+
+    ``materials`` maps material names to :class:`Material` keyword dicts.
+    """
+    from .. import mesh as shapes
+
+    material = Material(**materials[spec["material"]]) if "material" in spec else None
+    tolerance = spec.get("merge_tolerance")
+    if "file" in spec:
+        mesh = Mesh.from_file(spec["file"], scale=spec.get("scale", 1.0), name=spec["name"],
+                              material=material, merge_tolerance=tolerance)
+    else:
+        make = getattr(shapes, MESH_SHAPES[spec["shape"]][0])
+        mesh = make(**spec["params"], name=spec["name"], material=material)
+    if "move" in spec:
+        mesh = mesh.translating(spec["move"])
+    if "rotate" in spec:
+        r = spec["rotate"]
+        mesh = mesh.rotating(r["point"], r["axis"], r["angular_velocity"])
+    return mesh
+
+
 def validate_config(ctx: SceneContext, raw: dict) -> dict:
     """The configuration of a scene from its TOML tables, defaults filled in.
 
@@ -519,4 +607,6 @@ def validate_config(ctx: SceneContext, raw: dict) -> dict:
         config["insertions"] = _insertions(ctx, raw["insertions"], physics)
     if "outlets" in raw:
         config["outlets"] = _outlets(ctx, raw["outlets"])
+    if "meshes" in raw:
+        config["meshes"] = _meshes(ctx, raw["meshes"], materials)
     return config

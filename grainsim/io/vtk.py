@@ -11,7 +11,11 @@ Per output step the writer produces
   ``tangential_force`` (N, on the particle of smaller id, from the other),
   ``id_first``, ``id_second``;
 
-and keeps ``particles.pvd`` (and ``contacts.pvd``), ParaView's time-series
+- ``mesh_<name>_<step>.vtu`` for each triangle mesh of the simulation: its
+  triangles where they are at that step (moving meshes move in ParaView),
+  with the cell array ``triangle`` (index in the mesh);
+
+and keeps ``particles.pvd`` (and ``contacts.pvd``, ``mesh_<name>.pvd``), ParaView's time-series
 index, up to date.  :class:`VTKWriter` is a writer for
 :meth:`grainsim.Simulation.add_writer`.  The ``.vtu`` files are written by :mod:`meshio` (binary,
 zlib-compressed); the ``.pvd`` index, a list of file names and times, is
@@ -32,7 +36,7 @@ from ..observables import ContactForces
 from ..simulation import Simulation
 from .files import atomic_path
 
-__all__ = ["VTKWriter", "particle_mesh", "contact_mesh", "write_pvd"]
+__all__ = ["VTKWriter", "particle_mesh", "contact_mesh", "triangle_mesh", "write_pvd"]
 
 
 def _atomic_write_mesh(path: Path, mesh: meshio.Mesh) -> None:
@@ -98,6 +102,13 @@ def contact_mesh(sim: Simulation, forces: ContactForces | None = None) -> meshio
                        point_data={"id": active.astype(np.int64)}, cell_data=cell_data)
 
 
+def triangle_mesh(sim: Simulation, k: int) -> meshio.Mesh:
+    """Mesh ``k`` of ``sim`` at the current time, as a meshio mesh of triangles."""
+    triangles = sim.meshes[k].triangles
+    return meshio.Mesh(sim.mesh_vertices(k), [("triangle", triangles)],
+                       cell_data={"triangle": [np.arange(len(triangles), dtype=np.int64)]})
+
+
 def write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
     """Write a ParaView collection (``.pvd``) listing ``(time, file name)`` entries."""
     root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
@@ -136,6 +147,7 @@ class VTKWriter:
         self.contacts = contacts
         self.step_digits = step_digits
         self.entries: list[tuple[float, int]] = list(entries or [])
+        self.mesh_names: tuple[str, ...] = ()
 
     def file_name(self, kind: str, step: int) -> str:
         """``<kind>_<step>.vtu`` (kind: ``"particles"`` or ``"contacts"``)."""
@@ -156,13 +168,18 @@ class VTKWriter:
         if self.contacts:
             written.append(self.directory / self.file_name("contacts", step))
             _atomic_write_mesh(written[1], contact_mesh(sim, forces))
+        self.mesh_names = sim.mesh_names
+        for k, name in enumerate(self.mesh_names):
+            written.append(self.directory / self.file_name(f"mesh_{name}", step))
+            _atomic_write_mesh(written[-1], triangle_mesh(sim, k))
         self.entries = [e for e in self.entries if e[1] < step] + [(sim.time, step)]
         self.write_indices()
         return written
 
     def write_indices(self) -> None:
         """Rewrite ``particles.pvd`` (and ``contacts.pvd``) from :attr:`entries`."""
-        kinds = ["particles"] + (["contacts"] if self.contacts else [])
+        kinds = ["particles"] + (["contacts"] if self.contacts else []) + \
+            [f"mesh_{name}" for name in self.mesh_names]
         for kind in kinds:
             write_pvd(self.directory / f"{kind}.pvd",
                       [(time, self.file_name(kind, step)) for time, step in self.entries])

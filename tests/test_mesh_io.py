@@ -1,0 +1,128 @@
+"""Meshes in scene files ([[meshes]]) and in the VTK output (a .pvd series per mesh)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from grainsim.io import SceneError, parse_scene, run_scene
+from grainsim.mesh import cylinder
+
+SCENE = """\
+[box]
+lo = [-0.022, -0.006, -0.022]
+hi = [0.022, 0.006, 0.022]
+walls = []
+
+[particles]
+count = 30
+radius = 1.0e-3
+region = { lo = [-0.01, -0.004, -0.012], hi = [0.01, 0.004, 0.0] }
+arrangement = "lattice"
+seed = 2
+
+[[meshes]]
+name = "drum"
+MESH
+
+[materials.glass]
+density = 2500.0
+youngs_modulus = 1.0e7
+poisson_ratio = 0.3
+restitution = 0.5
+friction = 0.5
+
+[materials.steel]
+density = 7800.0
+youngs_modulus = 2.0e7
+poisson_ratio = 0.3
+restitution = 0.7
+friction = 0.3
+
+[physics]
+types = ["glass"]
+
+[run]
+steps = 60
+threads = 1
+
+[output.vtk]
+every = 30
+
+[output.log]
+every = 30
+"""
+
+GENERATED = """shape = "cylinder"
+params = { radius = 0.02, length = 0.01, segments = 24, axis = [0.0, 1.0, 0.0] }
+material = "steel"
+rotate = { point = [0.0, 0.0, 0.0], axis = [0.0, 1.0, 0.0], angular_velocity = 5.0 }"""
+
+
+def test_scene_with_a_generated_rotating_mesh_writes_a_moving_series(tmp_path):
+    vtk = pytest.importorskip("vtk")
+    path = tmp_path / "drum.toml"
+    path.write_text(SCENE.replace("MESH", GENERATED))
+    result = run_scene(path, directory=tmp_path / "out", quiet=True)
+    assert result.status == "completed"
+    out = tmp_path / "out"
+    # The series: one file per output step, listed in mesh_drum.pvd with its time.
+    entries = ET.parse(out / "mesh_drum.pvd").getroot().findall("./Collection/DataSet")
+    particles = ET.parse(out / "particles.pvd").getroot().findall("./Collection/DataSet")
+    assert len(entries) == len(particles) == 3  # steps 0, 30, 60
+    assert [e.get("file") for e in entries] == \
+        [p.get("file").replace("particles", "mesh_drum") for p in particles]
+    points = []
+    for e in entries:
+        reader = vtk.vtkXMLUnstructuredGridReader()
+        reader.SetFileName(str(out / e.get("file")))
+        reader.Update()
+        grid = reader.GetOutput()
+        assert grid.GetNumberOfCells() == 24 * 2 + 2 * 24
+        from vtk.util.numpy_support import vtk_to_numpy
+        points.append(vtk_to_numpy(grid.GetPoints().GetData()))
+    drum = cylinder(0.02, 0.01, segments=24, axis=(0, 1, 0)).rotating((0, 0, 0), (0, 1, 0),
+                                                                     5.0)
+    for e, p in zip(entries, points):
+        np.testing.assert_allclose(p, drum.vertices_at(float(e.get("timestep"))), atol=1e-15)
+    assert np.abs(points[2] - points[0]).max() > 1e-5  # it moved
+    header = (out / "log.csv").read_text().split("\n")[0]
+    assert "mesh_drum_tz" in header and "seconds_meshes" in header
+
+
+def test_scene_mesh_from_file_with_scale_and_round_trip(tmp_path):
+    cylinder(20.0, 10.0, segments=24, axis=(0, 1, 0)).to_file(tmp_path / "drum_mm.stl")
+    text = SCENE.replace("MESH", 'file = "drum_mm.stl"\nscale = 1e-3\nmove = [0.0, 0.0, 0.0]')
+    scene = parse_scene(text, tmp_path / "s.toml")
+    sim = scene.build_simulation()
+    lo, hi = sim.meshes[0].bounds
+    np.testing.assert_allclose(hi, [0.02, 0.005, 0.02], rtol=1e-6)
+    again = parse_scene(scene.to_toml(), tmp_path / "s.toml")
+    assert again.config == scene.config
+
+
+@pytest.mark.parametrize("mesh, key, message", [
+    ('shape = "sphere"', "meshes[0].shape", "unknown value"),
+    ('shape = "cylinder"\nparams = { radius = 0.02 }', "meshes[0].params",
+     "missing required key"),
+    ('shape = "cylinder"\nparams = { radius = 0.02, length = 0.01, wobble = 1 }',
+     "meshes[0].params.wobble", "unknown key"),
+    ('file = "nowhere.stl"', "meshes[0]", "does not exist"),
+    ('shape = "cylinder"\nfile = "a.stl"', "meshes[0]", "exactly one of"),
+    (GENERATED.replace('"steel"', '"gold"'), "meshes[0].material", "unknown value"),
+    ('shape = "cylinder"\nparams = { radius = 0.02, length = 0.01 }\n'
+     'rotate = { point = [0.0, 0.0, 0.0], axis = [0.0, 1.0] , angular_velocity = 1.0 }',
+     "meshes[0].rotate.axis", "list of 3 numbers"),
+    ('shape = "cylinder"\nparams = { radius = -0.02, length = 0.01 }', "meshes[0]",
+     "radius must be positive"),
+])
+def test_scene_mesh_errors_name_line_and_key(tmp_path, mesh, key, message):
+    text = SCENE.replace("MESH", mesh)
+    with pytest.raises(SceneError, match=message) as info:
+        parse_scene(text, tmp_path / "bad.toml")
+    assert info.value.key == key
+    first = text.split("\n").index("[[meshes]]") + 1
+    assert first <= info.value.line <= first + 2 + mesh.count("\n")  # in the mesh's table
+    assert str(tmp_path / "bad.toml") in str(info.value)
