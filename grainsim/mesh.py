@@ -341,13 +341,20 @@ class Mesh:
 
     def vertices_at(self, t: float) -> np.ndarray:
         """Vertex positions (m) at time ``t`` (s), shape (V, 3)."""
+        out = np.empty_like(self.vertices)
+        self.vertices_into(t, out)
+        return out
+
+    def vertices_into(self, t: float, out: np.ndarray) -> None:
+        """:meth:`vertices_at` written into ``out`` (V, 3), one kernel pass."""
         if not self.moves:
-            return np.array(self.vertices)
+            out[:] = self.vertices
+            return
+        from .physics.triangles import rigid_motion
+
         m = self.motion
-        x = self.vertices
-        if m.rotates:
-            x = (x - m.point) @ m.rotation(t).T + m.point
-        return np.ascontiguousarray(x + m.velocity * t)
+        rotation = m.rotation(t) if m.rotates else np.eye(3)
+        rigid_motion(self.vertices, rotation, m.point, m.velocity * t, out)
 
     def center_at(self, t: float) -> np.ndarray:
         """The point :meth:`grainsim.Simulation.mesh_forces` takes torques about at ``t``.

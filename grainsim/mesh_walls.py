@@ -38,6 +38,7 @@ from .physics.triangles import (
     RESULT_COLUMNS,
     candidate_distances,
     feature_flags,
+    max_displacement_sq,
     mesh_contact_forces,
     mesh_elastic_energy,
     triangle_geometry,
@@ -59,6 +60,7 @@ class _Geometry:
 
     def __init__(self, vertices: np.ndarray, tri_vertex: np.ndarray) -> None:
         t = tri_vertex.shape[0]
+        self.tri_vertex = tri_vertex
         self.vertices = vertices
         self.x = np.empty((t, 3, 3))
         self.n = np.empty((t, 3))
@@ -66,8 +68,15 @@ class _Geometry:
         self.lo = np.empty((t, 3))
         self.hi = np.empty((t, 3))
         self.slack = np.empty(t)
-        triangle_geometry(vertices, tri_vertex, self.x, self.n, self.bary, self.lo, self.hi,
-                          self.slack)
+        self.update()
+
+    def update(self) -> None:
+        """Recompute from :attr:`vertices` (after they were changed in place)."""
+        triangle_geometry(self.vertices, self.tri_vertex, self.x, self.n, self.bary, self.lo,
+                          self.hi, self.slack)
+
+    def copy(self) -> _Geometry:
+        return _Geometry(self.vertices.copy(), self.tri_vertex)
 
 
 class MeshWalls:
@@ -180,7 +189,13 @@ class MeshWalls:
     def _move_to(self, t: float) -> None:
         if not any(self.moving) or self._geometry_time == t:
             return
-        self._cur = _Geometry(self._vertices(t), self.tri_vertex)
+        if self._cur is self._ref:  # the first move: own arrays, updated in place after
+            self._cur = self._ref.copy()
+        vertices = self._cur.vertices
+        for k, mesh in enumerate(self.meshes):
+            if self.moving[k]:
+                mesh.vertices_into(t, vertices[self.vertex_offset[k]:self.vertex_offset[k + 1]])
+        self._cur.update()
         self._geometry_time = t
 
     def vertices_now(self, k: int) -> np.ndarray:
@@ -191,8 +206,13 @@ class MeshWalls:
     def _moved_beyond_skin(self) -> bool:
         if not any(self.moving):
             return False
-        d = self._cur.vertices - self.reference
-        return float(np.max(np.einsum("ij,ij->i", d, d))) > (0.5 * self.skin) ** 2 * _SKIN_SLACK
+        limit = (0.5 * self.skin) ** 2 * _SKIN_SLACK
+        for k in range(len(self.meshes)):
+            if self.moving[k] and max_displacement_sq(
+                    self._cur.vertices, self.reference, self.vertex_offset[k],
+                    self.vertex_offset[k + 1]) > limit:
+                return True
+        return False
 
     # ---- placement ------------------------------------------------------------------
     def check_placement(self, positions, radii, max_overlap: float) -> None:
@@ -239,12 +259,13 @@ class MeshWalls:
         self._move_to(t)
         start, tri, history_in = self.cand_start, self.cand_tri, self.history
         ids_at_build = self._ids_at_build
-        rebuilt = pairs is not self._pairs_seen or self._moved_beyond_skin()
+        moved = self._moved_beyond_skin()
+        rebuilt = moved or pairs is not self._pairs_seen
         reference = self.reference
         if rebuilt:
-            if self._moved_beyond_skin() or self._ref is None:
-                reference = self._cur.vertices
-                ref_geometry = self._cur
+            if moved:  # bin the triangles where they are now (a copy: _cur moves on)
+                ref_geometry = self._cur.copy()
+                reference = ref_geometry.vertices
             else:
                 ref_geometry = self._ref
             start, tri = self.grid_search(pairs.reference, radii, active, self.skin,

@@ -666,6 +666,13 @@ class Simulation:
         - ``outlet_counts`` (K,) int64 and ``outlet_masses`` (K,) float64 (kg) per
           outlet; ``insertion_inserted``, ``insertion_missed``, ``insertion_batches``
           (J,) int64 and ``insertion_masses`` (J,) float64 (kg) per insertion;
+        - ``mesh_contacts`` (C, 2) int64 (stable id, global triangle index: the
+          mesh's offset in ``sim.meshes`` order plus its own index), sorted, with
+          ``mesh_springs`` (C, 3) float64 (m) and ``mesh_results`` (C, 7) float64
+          (force on the particle, contact point, touching) of the candidate
+          particle–triangle contacts; ``mesh_reference`` (U, 3) float64 (m): every
+          mesh's vertices where its triangles were last binned (a moving mesh's
+          vertices now follow from ``time``, see :class:`grainsim.Mesh`);
         - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
           ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of :data:`PHASES`.
 

@@ -58,7 +58,7 @@ from .contact_models import contact_force, spring_energy
 
 __all__ = ["BARY_TOL", "CURVATURE", "FACE", "feature_flags", "triangle_geometry",
            "candidate_distances", "closest_point", "true_distance_sq", "mesh_contact_forces",
-           "mesh_elastic_energy", "RESULT_COLUMNS"]
+           "mesh_elastic_energy", "rigid_motion", "max_displacement_sq", "RESULT_COLUMNS"]
 
 #: Face band: barycentric coordinates above ``-BARY_TOL`` count as inside.
 BARY_TOL = 1e-9
@@ -546,3 +546,27 @@ def candidate_distances(positions, owner, tri, tri_x, tri_n, tri_bary, out):
         i = owner[k]
         out[k] = true_distance_sq(tri[k], positions[i, 0], positions[i, 1], positions[i, 2],
                                   tri_x, tri_n, tri_bary)
+
+
+@njit(cache=True)
+def rigid_motion(rest, rotation, point, shift, out):
+    """``out[k] = rotation (rest[k] - point) + point + shift``, vertex by vertex (m)."""
+    for k in range(rest.shape[0]):
+        x = rest[k, 0] - point[0]
+        y = rest[k, 1] - point[1]
+        z = rest[k, 2] - point[2]
+        for d in range(3):
+            out[k, d] = (rotation[d, 0] * x + rotation[d, 1] * y + rotation[d, 2] * z
+                         + point[d] + shift[d])
+
+
+@njit(cache=True)
+def max_displacement_sq(a, b, lo, hi):
+    """Largest squared distance between rows ``lo:hi`` of ``a`` and ``b``."""
+    worst = 0.0
+    for k in range(lo, hi):
+        d0 = a[k, 0] - b[k, 0]
+        d1 = a[k, 1] - b[k, 1]
+        d2 = a[k, 2] - b[k, 2]
+        worst = max(worst, d0 * d0 + d1 * d1 + d2 * d2)
+    return worst
