@@ -108,6 +108,7 @@ fix drum all mesh/surface file drum.stl type 1
 fix walls all wall/gran model hertz tangential history mesh n_meshes 1 meshes drum
 fix spin all move/mesh mesh drum rotate origin 0. 0. 0. axis 0. 1. 0. period {2 * np.pi / OMEGA!r}
 fix integr all nve/sphere
+modify_timing on
 thermo 1000
 run {settle}
 run {steps}
@@ -121,7 +122,7 @@ run {steps}
     last = text[text.rfind("Loop time"):]
     loop = float(re.search(r"Loop time of ([0-9.eE+-]+)", last).group(1))
     shares = {}
-    for row in ("Pair", "Neigh", "Comm", "Output", "Modify", "Other"):
+    for row in ("Pair", "Neigh", "Comm", "Outpt", "Modfy", "Other"):
         # LAMMPS 2013 style ("Pair  time (%) = 1.86 (57.4)") or the later table.
         m = re.search(rf"^{row}\s+time \(%\) = [0-9.eE+-]+ \(([0-9.eE+-]+)\)", last, re.M) \
             or re.search(rf"^{row}\s*\|[^|]*\|[^|]*\|[^|]*\|[^|]*\|\s*([0-9.]+)", last, re.M)
@@ -139,6 +140,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-liggghts", action="store_true")
+    parser.add_argument("--only-liggghts", action="store_true")
     parser.add_argument("--quick", action="store_true", help="2,000 spheres, 200 + 200 steps")
     a = parser.parse_args()
     if a.quick:
@@ -148,15 +150,10 @@ def main() -> None:
     x = drum_particles(a.n)
     print(f"drum: {len(drum.triangles)} triangles, {a.n} spheres, {a.settle} settle + "
           f"{a.steps} timed steps, grainsim on {a.threads} thread(s)")
-    sim, loop, phases = run_grainsim(x, drum, a.settle, a.steps, a.threads)
     per = 1e9 / (a.n * a.steps)
-    print(f"grainsim  loop {loop:8.2f} s  {loop * per:7.1f} ns/particle-step")
-    for k in ("meshes", "forces", "walls", "integration", "grid_build", "pair_search",
-              "history", "reorder"):
-        print(f"  {k:12s} {phases[k]:8.3f} s  {100 * phases[k] / loop:5.1f} %")
-    print(f"  mesh phase / pair-force phase = {phases['meshes'] / phases['forces']:.2f}; "
-          f"mesh contacts now {sim.mesh_forces()['drum']['contacts']}, "
-          f"pair contacts {len(sim.contacts()[0])}")
+    loop = None
+    if not a.only_liggghts:
+        loop = report_grainsim(x, drum, a, per)
     if not a.no_liggghts:
         with tempfile.TemporaryDirectory() as tmp:
             got = run_liggghts(Path(tmp), x, drum, a.settle, a.steps)
@@ -165,9 +162,23 @@ def main() -> None:
         else:
             loop_l, shares = got
             print(f"LIGGGHTS  loop {loop_l:8.2f} s  {loop_l * per:7.1f} ns/particle-step "
-                  f"(1 rank)")
+                  f"(1 rank; Modfy = fix wall/gran mesh contacts, move/mesh, nve/sphere, "
+                  f"gravity)")
             print("  " + ", ".join(f"{k} {v:.1f} %" for k, v in shares.items()))
-            print(f"  grainsim / LIGGGHTS time = {loop / loop_l:.2f}")
+            if loop is not None:
+                print(f"  grainsim / LIGGGHTS time = {loop / loop_l:.2f}")
+
+
+def report_grainsim(x, drum, a, per) -> float:
+    sim, loop, phases = run_grainsim(x, drum, a.settle, a.steps, a.threads)
+    print(f"grainsim  loop {loop:8.2f} s  {loop * per:7.1f} ns/particle-step")
+    for k in ("meshes", "forces", "walls", "integration", "grid_build", "pair_search",
+              "history", "reorder"):
+        print(f"  {k:12s} {phases[k]:8.3f} s  {100 * phases[k] / loop:5.1f} %")
+    print(f"  mesh phase / pair-force phase = {phases['meshes'] / phases['forces']:.2f}; "
+          f"mesh contacts now {sim.mesh_forces()['drum']['contacts']}, "
+          f"pair contacts {len(sim.contacts()[0])}")
+    return loop
 
 
 if __name__ == "__main__":

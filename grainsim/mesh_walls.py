@@ -236,7 +236,9 @@ class MeshWalls:
                              f"radius, beyond max_overlap={max_overlap}")
 
     def grid_search(self, positions, radii, active, margin, geometry):
-        cell = 2.0 * (float(radii.max()) + margin) if len(radii) else 1.0
+        # Cells of about a sphere's reach (the same for the placement check and the runs,
+        # so the triangles are binned once unless a mesh moves or the radii change a lot).
+        cell = 2.0 * (float(radii.max()) + self.skin) if len(radii) else 1.0
         cell = max(cell, 1e-300)
         if self._binned_cell is None or geometry is not self._binned_geometry or \
                 cell > self._binned_cell or cell < 0.5 * self._binned_cell:

@@ -215,3 +215,36 @@ def test_log_has_columns_per_mesh(tmp_path):
     assert abs(float(last["mesh_floor_fz"]) + weight) <= 1e-3 * weight
     assert last["mesh_floor_contacts"] == "1"
     assert "seconds_meshes" in columns
+
+
+def test_curved_surfaces_convex_one_contact_concave_two():
+    # Outside a horizontal cylinder (convex), resting on a crease between two facets:
+    # the shared edge is active on one side only, one contact.  Inside it (concave) over
+    # a crease, both facets touch (as in LIGGGHTS: 5.6 degrees is not coplanar); the
+    # weight is carried either way.
+    drum = cylinder(0.01, 0.006, segments=64, axis=(0, 1, 0), name="pipe")
+    apothem = 0.01 * math.cos(math.pi / 64)
+    phi = 2 * math.pi * 16 / 64  # vertex column 16 sits at the top (z = +0.01)
+    crease = 0.01 * np.array([math.cos(phi), 0.0, math.sin(phi)])
+    for outside, z_sign in ((True, 1.0), (False, -1.0)):
+        centre = z_sign * (np.abs(crease) + np.array([0.0, 0.0, R]) * (1 if outside else -1))
+        box = ([-0.013, -0.004, -0.013], [0.013, 0.004, 0.013])
+        sim = grainsim.Simulation.from_arrays([centre], [R], box=box, walls=(), material=MAT,
+                                              meshes=[drum])
+        sim.run(8000)
+        got = sim.mesh_forces()["pipe"]
+        weight = float(sim.masses[0]) * 9.81
+        assert abs(got["force"][2] + weight) <= 1e-3 * weight
+        assert got["contacts"] == (1 if outside else 2)
+        assert abs(np.hypot(*sim.positions[0, [0, 2]]) - (apothem + (R if outside else -R))) \
+            < 0.05 * R
+
+
+def test_triangles_are_binned_again_only_when_the_mesh_moved_half_the_skin():
+    skin = 0.4 * R
+    still = drum_sim(omega=0.0, skin=skin).run(600)
+    assert still._meshes.grid.builds == 1  # particle rebuilds reuse the bins
+    sim = drum_sim(omega=3.0, skin=skin).run(600)
+    # Rim speed 0.06 m/s; 600 steps of 1.3e-5 s move it 0.47 mm = 2.3 half skins.
+    travel = 3.0 * 0.02 * sim.time
+    assert sim._meshes.grid.builds == 1 + int(travel / (0.5 * skin))

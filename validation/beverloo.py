@@ -67,8 +67,9 @@ def lattice_in_silo(n: int, rng) -> tuple[np.ndarray, np.ndarray]:
     return x, radii
 
 
-def silo_box(height: float):
-    return ([-SILO_R - 0.002, -SILO_R - 0.002, -0.035], [SILO_R + 0.002, SILO_R + 0.002, height])
+def silo_box(height: float, bottom: float = -0.035):
+    """The domain: the silo, and below it (``bottom``) room for the falling stream."""
+    return ([-SILO_R - 0.002, -SILO_R - 0.002, bottom], [SILO_R + 0.002, SILO_R + 0.002, height])
 
 
 def settle(n: int, threads: int, seconds: float):
@@ -77,7 +78,8 @@ def settle(n: int, threads: int, seconds: float):
     top = float(x[:, 2].max()) + 0.01
     wall = cylinder(SILO_R, top, segments=64, rings=4, closed=False,
                     center=(0.0, 0.0, 0.5 * top), name="silo")
-    sim = grainsim.Simulation.from_arrays(x, r, box=silo_box(top), walls=("z-",),
+    # The box floor (a plane wall at z = 0) closes the orifice while the bed settles.
+    sim = grainsim.Simulation.from_arrays(x, r, box=silo_box(top, bottom=0.0), walls=("z-",),
                                           material=MAT, meshes=[wall], threads=threads)
     sim.run(int(seconds / sim.dt))
     return sim, wall, top
