@@ -353,12 +353,12 @@ def test_settle_scene_rejects_a_grid_not_in_GRIDS(tmp_path, monkeypatch):
 
 def test_phase_columns_follow_the_engine_phases():
     """One column per engine timer (grainsim.simulation.PHASES) but those the settle scene
-    never runs: writers and insertion."""
+    never runs: writers, insertion and meshes."""
     from grainsim.simulation import PHASES
     from grainsim.study.measure import PHASES as STUDY_PHASES
 
     assert set(STUDY_PHASES) < set(PHASES)
-    assert set(PHASES) - set(STUDY_PHASES) == {"writers", "insertion"}
+    assert set(PHASES) - set(STUDY_PHASES) == {"writers", "insertion", "meshes"}
     assert all(f"{phase}_s" in TIMING_COLUMNS for phase in STUDY_PHASES)
     assert [c for c in COLUMNS if c[:-2] in PHASES] == [f"{p}_s" for p in STUDY_PHASES]
 
