@@ -126,3 +126,23 @@ def test_scene_mesh_errors_name_line_and_key(tmp_path, mesh, key, message):
     first = text.split("\n").index("[[meshes]]") + 1
     assert first <= info.value.line <= first + 2 + mesh.count("\n")  # in the mesh's table
     assert str(tmp_path / "bad.toml") in str(info.value)
+
+
+def test_interrupted_scene_with_a_rotating_mesh_resumes_bit_identically(tmp_path):
+    from grainsim.io import resume_run
+
+    path = tmp_path / "drum.toml"
+    path.write_text(SCENE.replace("MESH", GENERATED))
+    assert run_scene(path, directory=tmp_path / "straight", quiet=True).status == "completed"
+    first = run_scene(path, directory=tmp_path / "split", quiet=True, stop_at=40)
+    assert first.status == "interrupted"
+    resumed = resume_run(first.checkpoint, quiet=True)
+    assert resumed.status == "completed"
+    a = (tmp_path / "straight" / "log.csv").read_text().split("\n")
+    b = (tmp_path / "split" / "log.csv").read_text().split("\n")
+    columns = a[0].split(",")
+    keep = [k for k, c in enumerate(columns) if "seconds" not in c]
+    assert a[0] == b[0]
+    assert [[r.split(",")[k] for k in keep] for r in a[1:] if r] == \
+        [[r.split(",")[k] for k in keep] for r in b[1:] if r]
+    assert "mesh_drum_fz" in columns
