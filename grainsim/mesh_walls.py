@@ -70,10 +70,11 @@ class _Geometry:
         self.slack = np.empty(t)
         self.update()
 
-    def update(self) -> None:
-        """Recompute from :attr:`vertices` (after they were changed in place)."""
+    def update(self, start: int = 0, stop: int | None = None) -> None:
+        """Recompute triangles ``start:stop`` from :attr:`vertices` (changed in place)."""
+        stop = self.tri_vertex.shape[0] if stop is None else stop
         triangle_geometry(self.vertices, self.tri_vertex, self.x, self.n, self.bary, self.lo,
-                          self.hi, self.slack)
+                          self.hi, self.slack, start, stop)
 
     def copy(self) -> _Geometry:
         return _Geometry(self.vertices.copy(), self.tri_vertex)
@@ -192,16 +193,11 @@ class MeshWalls:
         if self._cur is self._ref:  # the first move: own arrays, updated in place after
             self._cur = self._ref.copy()
         vertices = self._cur.vertices
-        for k, mesh in enumerate(self.meshes):
+        for k, mesh in enumerate(self.meshes):  # static meshes' triangles stay as they are
             if self.moving[k]:
                 mesh.vertices_into(t, vertices[self.vertex_offset[k]:self.vertex_offset[k + 1]])
-        self._cur.update()
+                self._cur.update(int(self.tri_offset[k]), int(self.tri_offset[k + 1]))
         self._geometry_time = t
-
-    def vertices_now(self, k: int) -> np.ndarray:
-        """Vertices of mesh ``k`` where the last force evaluation had them."""
-        cur = self._cur.vertices
-        return np.array(cur[self.vertex_offset[k]:self.vertex_offset[k + 1]])
 
     def _moved_beyond_skin(self) -> bool:
         if not any(self.moving):
@@ -358,9 +354,12 @@ class MeshWalls:
         return np.bincount(self.tri_mesh[self.cand_tri[touch]],
                            minlength=len(self.meshes)).astype(np.int64)
 
-    def elastic_energy(self, model_code, order, positions, radii, types, active) -> float:
+    def elastic_energy(self, model_code, order, positions, radii, types, active,
+                       t: float) -> float:
+        """Energy (J) in the mesh contacts of the last evaluation, the meshes at time ``t``."""
         if not self.meshes or len(self.cand_tri) == 0:
             return 0.0
+        self._move_to(t)
         g = self._cur
         return float(mesh_elastic_energy(model_code, order, positions, radii, types, active,
                                          self.cand_start, self.cand_tri, g.x, g.n, g.bary,

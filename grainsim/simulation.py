@@ -1266,7 +1266,7 @@ class Simulation:
                                        self._wall_axis, self._wall_upper, self._props,
                                        self._dense_wall_springs())
         elastic += self._meshes.elastic_energy(self._model_code, order, self._x, self._radii,
-                                               self._types, self._active)
+                                               self._types, self._active, self.time)
         return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}

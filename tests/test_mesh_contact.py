@@ -248,3 +248,17 @@ def test_triangles_are_binned_again_only_when_the_mesh_moved_half_the_skin():
     # Rim speed 0.06 m/s; 600 steps of 1.3e-5 s move it 0.47 mm = 2.3 half skins.
     travel = 3.0 * 0.02 * sim.time
     assert sim._meshes.grid.builds == 1 + int(travel / (0.5 * skin))
+
+
+def test_energy_counts_mesh_springs_and_survives_a_resume():
+    sim = drum_sim().run(1200)
+    walls = sim._meshes
+    assert np.any(walls.result[:, 6] == 1.0)
+    energy = sim.energy()
+    again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
+    assert again.energy() == energy
+    # Without the meshes' term the elastic energy would be the pairs' alone.
+    pairs_only = energy["elastic"] - walls.elastic_energy(
+        sim._model_code, sim._internal_index(), sim._x, sim._radii, sim._types, sim._active,
+        sim.time)
+    assert pairs_only < energy["elastic"]

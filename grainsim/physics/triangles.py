@@ -133,8 +133,9 @@ def feature_flags(vertices: np.ndarray, triangles: np.ndarray
 
 
 @njit(cache=True, parallel=True)
-def triangle_geometry(vertices, tri_vertex, tri_x, tri_n, tri_bary, tri_lo, tri_hi, tri_slack):
-    """Per-triangle data at the current vertex positions.
+def triangle_geometry(vertices, tri_vertex, tri_x, tri_n, tri_bary, tri_lo, tri_hi, tri_slack,
+                      start, stop):
+    """Per-triangle data at the current vertex positions, for triangles ``start:stop``.
 
     Parameters
     ----------
@@ -154,7 +155,7 @@ def triangle_geometry(vertices, tri_vertex, tri_x, tri_n, tri_bary, tri_lo, tri_
         ``BARY_TOL`` times twice the bounding radius: how much closer than the
         true distance the face band can report a centre.
     """
-    for t in prange(tri_vertex.shape[0]):
+    for t in prange(start, stop):
         for k in range(3):
             for d in range(3):
                 tri_x[t, k, d] = vertices[tri_vertex[t, k], d]
