@@ -56,6 +56,8 @@ from .contact.validation import (
     validate_real,
 )
 from .insertion import Insertion
+from .mesh import Mesh
+from .mesh_walls import MESH_STATE_ARRAYS, MeshWalls
 from .observables import (
     ContactForces,
     Stress,
@@ -89,7 +91,7 @@ __all__ = ["Simulation", "SimulationError", "WriterError", "PHASES", "STATE_FORM
 
 #: Timer names, in the order a step runs them (``writers``: after the step).
 PHASES = ("integration", "reorder", "grid_build", "pair_search", "history", "forces", "walls",
-          "insertion", "writers")
+          "meshes", "insertion", "writers")
 #: Version of :meth:`Simulation.state_dict`'s layout (2: periodic image counters and
 #: pair shifts; format 1 states, which lack them, are still read).
 STATE_FORMAT = 2
@@ -271,6 +273,7 @@ _STATE_ARRAYS = {
     "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
     "images": ("i", ("N", 3)), "verlet_reference_images": ("i", ("N", 3)),
     "pair_shifts": ("i", ("M", 3)),
+    **MESH_STATE_ARRAYS,  # ---- meshes (grainsim.mesh_walls)
 }
 #: Keys new in state format 2 (zeros when a format 1 state is read).
 _STATE_FORMAT_2 = ("images", "verlet_reference_images", "pair_shifts")
@@ -359,6 +362,9 @@ class Simulation:
         Particles added over time (:class:`grainsim.Insertion`).  With them the
         simulation may start with no particles (``positions`` of shape (0, 3));
         the default ``dt`` and ``skin`` then come from their radii.
+    meshes : sequence of Mesh, optional
+        Triangle-mesh walls (:class:`grainsim.Mesh`), fixed or moving, inside
+        the box at ``t = 0``; the box faces stay as given by ``walls``.
     threads : int, optional
         Threads the kernels use during :meth:`run`.  Default: Numba's current
         setting (``numba.set_num_threads``), or 1 below :data:`SERIAL_BELOW`
@@ -388,8 +394,8 @@ class Simulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81),
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
-                 outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = ()
-                 ) -> None:
+                 outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = (),
+                 meshes: Sequence[Mesh] = ()) -> None:
         self._construct(positions, radii, velocities=velocities,
                         angular_velocities=angular_velocities, box=box, walls=walls,
                         periodic=periodic, material=material, types=types, frozen=frozen,
@@ -397,7 +403,7 @@ class Simulation:
                         rolling_model=rolling_model, grid=grid,
                         cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
                         max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
-                        outlets=outlets, insertions=insertions)
+                        outlets=outlets, insertions=insertions, meshes=meshes)
         self._check_placement()
         for insertion in self._insertions:  # batches due at the start (start=0)
             self._run_insertion(insertion)
@@ -405,8 +411,7 @@ class Simulation:
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
                    periodic, material, types, frozen, wall_material, model, rolling_model,
                    grid, cell_size, skin, dt, gravity, max_overlap, reorder_every, threads,
-                   outlets,
-                   insertions) -> None:
+                   outlets, insertions, meshes=()) -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
         if not isinstance(model, str) or model not in MODELS:
@@ -513,6 +518,15 @@ class Simulation:
         self._open = self.box.open_faces
         self._periodic = self.box.periodic_flags
         self._lengths = self.box.lengths
+        # ---- meshes: all their state and logic live in grainsim.mesh_walls ----
+        self._meshes = MeshWalls(meshes, materials, wall_material, model, skin, self.box)
+        if self._meshes.meshes and flags.any():
+            # Mesh contacts are searched without periodic images: refuse, not miss them.
+            raise ValueError("meshes in a box with periodic axes are not supported: a "
+                             "particle near a periodic face would not meet the mesh through it")
+        if self._meshes.meshes and roll_code:
+            raise ValueError("rolling resistance is not applied to mesh contacts: use "
+                             "rolling_friction = 0 (or rolling_model='none') with meshes")
 
         # ---- state, internal order (starts as input order) --------------------------
         self.n = n
@@ -671,6 +685,7 @@ class Simulation:
                 i, j = pairs[k]
                 raise ValueError(f"particles {i} and {j} overlap by {ratio[k]:.3g} of the "
                                  f"smaller radius, beyond max_overlap={self.max_overlap}")
+        self._meshes.check_placement(self._x, self._radii, self.max_overlap)
         for w, (axis, upper) in enumerate(zip(self._wall_axis, self._wall_upper)):
             if self.n == 0:
                 break
@@ -703,7 +718,8 @@ class Simulation:
                 "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
                 "reorder_every": self.reorder_every,
                 "outlets": [Outlet(**o.config()) for o in self._outlets],
-                "insertions": [Insertion(**i.config()) for i in self._insertions]}
+                "insertions": [Insertion(**i.config()) for i in self._insertions],
+                "meshes": list(self._meshes.meshes)}
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
@@ -739,6 +755,13 @@ class Simulation:
         - ``outlet_counts`` (K,) int64 and ``outlet_masses`` (K,) float64 (kg) per
           outlet; ``insertion_inserted``, ``insertion_missed``, ``insertion_batches``
           (J,) int64 and ``insertion_masses`` (J,) float64 (kg) per insertion;
+        - ``mesh_contacts`` (C, 2) int64 (stable id, global triangle index: the
+          mesh's offset in ``sim.meshes`` order plus its own index), sorted, with
+          ``mesh_springs`` (C, 3) float64 (m) and ``mesh_results`` (C, 7) float64
+          (force on the particle, contact point, touching) of the candidate
+          particle–triangle contacts; ``mesh_reference`` (U, 3) float64 (m): every
+          mesh's vertices where its triangles were last binned (a moving mesh's
+          vertices now follow from ``time``, see :class:`grainsim.Mesh`);
         - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
           ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of :data:`PHASES`.
 
@@ -795,6 +818,7 @@ class Simulation:
             "left": int(self.left), "dt": float(self.dt), "skin": float(self.skin)}
         for phase in PHASES:
             state[f"seconds_{phase}"] = float(self.timings.get(phase, 0.0))
+        state.update(self._meshes.state_arrays())  # ---- meshes
         return state
 
     def load_state_dict(self, state: Mapping[str, Any]) -> Simulation:
@@ -858,6 +882,7 @@ class Simulation:
             saved = np.concatenate([arrays["pair_springs"], arrays["pair_rolling"]], axis=1)
             pl.history = np.ascontiguousarray(saved[np.searchsorted(saved_key, key)])
         self._pairs = pl
+        self._meshes.load_state(arrays, self._ids, pl)  # ---- meshes
         self._history_buffers = [pl.history, np.empty((0, self._width))]
         self._history_current = 0
         self._ready = True
@@ -935,6 +960,11 @@ class Simulation:
             state = {**state, "format": STATE_FORMAT, "images": np.zeros((self.n, 3), np.int64),
                      "verlet_reference_images": np.zeros((self.n, 3), np.int64),
                      "pair_shifts": np.zeros((m, 3), np.int64)}
+        if not self._meshes.meshes and not any(k in state for k in MESH_STATE_ARRAYS):
+            # A state of a simulation without meshes (or from before them): no mesh state.
+            state = {**state, **{k: np.zeros((0, *shape[1:]),
+                                              np.int64 if kind == "i" else np.float64)
+                                 for k, (kind, shape) in MESH_STATE_ARRAYS.items()}}
         rolling = self._width - 3
         missing = [k for k in STATE_KEYS if k not in state
                    and not (rolling == 0 and k in _ROLLING_KEYS)]
@@ -958,7 +988,7 @@ class Simulation:
                                  f"simulation's {key} = {mine!r}; build it with "
                                  f"Simulation.from_state_dict")
         sizes = {"N": self.n, "W": len(self.box.walls), "K": len(self._outlets),
-                 "J": len(self._insertions), "H": rolling}
+                 "J": len(self._insertions), "H": rolling, "U": self._meshes.n_vertices}
         arrays: dict[str, np.ndarray] = {}
         for key, (kind, shape) in _STATE_ARRAYS.items():
             if key not in state:  # a rolling key of a state without rolling history (H = 0)
@@ -978,6 +1008,8 @@ class Simulation:
                 raise ValueError(f"state[{key!r}] has dtype {value.dtype}, needs {wanted}")
             if key == "pairs" and value.ndim == 2:
                 sizes["M"] = value.shape[0]
+            if key == "mesh_contacts" and value.ndim == 2:
+                sizes["C"] = value.shape[0]
             expected = tuple(sizes.get(s, s) if isinstance(s, str) else s for s in shape)
             if value.shape != expected:
                 raise ValueError(f"state[{key!r}] has shape {value.shape}, needs {expected}")
@@ -1026,6 +1058,7 @@ class Simulation:
             key = pairs[:, 0] * self.n + pairs[:, 1]
             if np.any(np.diff(key) <= 0):
                 raise ValueError("state['pairs'] rows must be unique and sorted by (i, j)")
+        self._meshes.validate_state(arrays, self.n)  # ---- meshes
         return arrays, scalars
 
     # ---- public state (input order) -------------------------------------------------
@@ -1363,6 +1396,42 @@ class Simulation:
                     start[rows] + offset[rows], x_first[rows] + offset[rows], bounds,
                     closed_upper=closed)
         return weights
+    # ---- meshes ------------------------------------------------------------------------
+    @property
+    def meshes(self) -> tuple[Mesh, ...]:
+        """The triangle-mesh walls, in the order given."""
+        return self._meshes.meshes
+
+    @property
+    def mesh_names(self) -> tuple[str, ...]:
+        """Each mesh's name (``mesh<k>`` when it has none)."""
+        return self._meshes.names
+
+    def mesh_forces(self) -> dict[str, dict[str, Any]]:
+        """Force and torque the particles exert on each mesh, at the last step.
+
+        Returns
+        -------
+        dict
+            ``{name: {"force": (3,), "torque": (3,), "point": (3,), "contacts": int}}``:
+            force (N), torque (N m) about ``point`` (m): the rotation point
+            (moving with any translation) for a rotating mesh, else the
+            origin moved with the mesh.  Each contact's force acts on the mesh
+            at the contact point ``c - (r - delta / 2) en``, negated; sums run
+            over contacts in (stable particle id, triangle) order.
+        """
+        self._setup()
+        force, torque, points = self._meshes.forces_on_meshes(self.time)
+        counts = self._meshes.contact_counts()
+        return {name: {"force": force[k], "torque": torque[k], "point": points[k],
+                       "contacts": int(counts[k])}
+                for k, name in enumerate(self._meshes.names)}
+
+    def mesh_vertices(self, k: int | str) -> np.ndarray:
+        """Vertices (m) of mesh ``k`` (index or name) at the current time, (V, 3)."""
+        if isinstance(k, str):
+            k = self._meshes.names.index(k)
+        return self._meshes.meshes[k].vertices_at(self.time)
 
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
@@ -1393,6 +1462,8 @@ class Simulation:
                                        self._types, self._active, self.box.lo, self.box.hi,
                                        self._wall_axis, self._wall_upper, self._props,
                                        self._dense_wall_springs())
+        elastic += self._meshes.elastic_energy(self._model_code, order, self._x, self._radii,
+                                               self._types, self._active, self.time)
         return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}
@@ -1792,7 +1863,7 @@ class Simulation:
     def _forces(self, positions, velocities, omegas, active, ids, radii, masses, inv_mass,
                 inv_inertia, types, pairs: PairList, history_out, wall_flag_in, wall_in,
                 wall_flag_out, wall_out, update: bool, forces, torques, kick: bool,
-                new_velocities, new_omegas) -> int:
+                new_velocities, new_omegas, t: float = 0.0) -> int:
         """Wall forces, pair forces (each pair once), then the per-particle sum and kick.
 
         Returns the bad particle's stable id, or N.
@@ -1805,6 +1876,13 @@ class Simulation:
                            wall_in, wall_flag_out, wall_out, self._wall_force,
                            self._wall_torque, self._wall_ratio, self._rolling_code)
         t1 = time.perf_counter()
+        if self._meshes:  # ---- meshes, added to the walls' per-particle totals
+            timings["walls"] += t1 - t0
+            self._meshes.add_forces(self._model_code, positions, velocities, omegas, radii,
+                                    masses, types, active, ids, pairs, t, self.dt, update,
+                                    wall_flag_out, wall_out, self._wall_force,
+                                    self._wall_torque, self._wall_ratio, timings)
+            t0 = t1 = time.perf_counter()
         result, order = pairs.force_scratch(radii)
         pair_forces(self._model_code, order, pairs.first, pairs.second, positions, velocities,
                     omegas, radii, self._pair_masses(masses, inv_mass), types, active,
@@ -1834,12 +1912,14 @@ class Simulation:
                            self._mass, self._inv_mass, self._inv_inertia, self._types,
                            self._pairs, history_out, self._wall_flag, self._wall_buf,
                            flag_out, wall_out, False, self._f, self._t, False, self._v,
-                           self._w)
+                           self._w, t=self.time)
         if bad < self.n:
+            self._meshes.discard()
             self._pairs = None
             raise SimulationError(f"the initial state is not sound at particle {bad}",
                                   0, bad)
         self._commit_history(self._pairs, history_out)
+        self._meshes.commit()
         spare.wall_springs, spare.wall_flag = self._wall_buf, self._wall_flag
         self._wall_buf, self._wall_flag = wall_out, flag_out
         self._ready = True
@@ -1904,11 +1984,12 @@ class Simulation:
         history_out = self._history_out(len(pairs))
         bad = self._forces(x2, vh, wh, active2, ids, radii, mass, inv_mass, inv_inertia, types,
                            pairs, history_out, flag_in, wall_in, flag_out, wall_out, True,
-                           f2, t2, True, v2, w2)
+                           f2, t2, True, v2, w2, t=(self.step_count + 1) * self.dt)
         if bad < self.n:
             if wrapped and not rebuild:
                 apply_wraps(images2, self._images, pairs.neighbor_start, pairs.neighbor_entry,
                             pairs.shifts)
+            self._meshes.discard()
             raise self._failure(bad, x2, v2, w2, ids, active2)
 
         # ---- commit ----------------------------------------------------------------
@@ -1926,6 +2007,7 @@ class Simulation:
         self._removed_step, self._removed_by = removed_step, removed_by
         self._outlet_count, self._outlet_mass = outlet_count, outlet_mass
         self._commit_history(pairs, history_out)
+        self._meshes.commit()
         self._pairs = pairs
         if rebuild:
             self.rebuilds += 1
