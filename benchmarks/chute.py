@@ -283,6 +283,10 @@ def main() -> None:
         a, b = results["LAMMPS 1"]["vx"], results["grainsim 1"]["vx"]
         print(f"mean flow velocity: LAMMPS {a:.5f}, grainsim {b:.5f}, "
               f"difference {abs(b - a) / abs(a):.2%}")
+        for cores in ranks:
+            dv = np.abs(results[f"grainsim {cores}"]["v"] - results[f"LAMMPS {cores}"]["v"]).max()
+            print(f"{cores} core(s): largest velocity difference of a sphere at the end, "
+                  f"grainsim vs LAMMPS: {dv:.2e} (mean flow {a:.3f})")
         base = float(state["x"][frozen, 2].mean())
         print("\nvelocity profile vx(z) at the end, z - base in diameters:")
         pa, pb = (profile(results[f"{code} 1"]["x"][~frozen, 2],
