@@ -37,11 +37,12 @@ def square_grid(n: int, size: float, z: float = 0.0, name: str | None = None) ->
 
 
 def on_plane(x, y, velocity=(0.0, 0.0, 0.0), spin=(0.0, 0.0, 0.0), walls=(), mesh=True,
-             skin=None):
+             skin=None, material=MAT, model="hertz"):
     meshes = [square_grid(N_GRID, L, name="floor")] if mesh else []
     return grainsim.Simulation.from_arrays([[x, y, R]], [R], [velocity], [spin],
                                            box=([0, 0, 0], [L, L, L]), walls=walls,
-                                           material=MAT, meshes=meshes, skin=skin)
+                                           material=material, meshes=meshes, skin=skin,
+                                           model=model)
 
 
 @pytest.mark.parametrize("where", ["face", "edge", "diagonal edge", "vertex"])
@@ -87,6 +88,24 @@ def test_rolling_across_triangles_is_the_plane_wall(spin):
         # The 1e-4 lost is the settling of the sphere released at z = R (the plane wall
         # loses the same bits); no loss at the ~20 edge crossings.
         assert abs(speed - math.hypot(v0, 0.3 * v0)) <= 2e-4 * v0
+
+
+def test_hooke_on_triangles_is_the_hooke_plane_wall():
+    # The hooke model's wall contact (full radius as lever arm, LAMMPS' convention) is the
+    # same on a mesh face as on the plane wall, bit for bit, across edges too.
+    hooke = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                              restitution=0.5, friction=0.5, normal_stiffness=200.0,
+                              normal_damping=2000.0)
+    v0 = 0.05
+    args = dict(x=0.3 * CELL, y=2.3 * CELL, velocity=(v0, 0.3 * v0, 0.0),
+                spin=(0.0, 0.5 * v0 / R, 0.0), material=hooke, model="hooke")
+    sim = on_plane(**args)
+    wall = on_plane(**args, walls=("z-",), mesh=False)
+    sim.run(3000)
+    wall.run(3000)
+    assert sim.positions[0, 0] - 0.3 * CELL > CELL     # crossed edges
+    np.testing.assert_array_equal(sim.positions, wall.positions)
+    np.testing.assert_array_equal(sim.angular_velocities, wall.angular_velocities)
 
 
 def test_translating_plane_is_galilean():

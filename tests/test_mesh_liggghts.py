@@ -15,17 +15,22 @@ corner (the feature LIGGGHTS' activity flags leave active there).
 from __future__ import annotations
 
 import math
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from peers import (
+    LIGGGHTS,
+    final_state,
+    liggghts_hertz_materials,
+    print_final_state,
+    run_deck,
+    write_spheres,
+)
 
 import grainsim
 from grainsim.mesh import Mesh
 
-LIGGGHTS = shutil.which("liggghts")
 pytestmark = pytest.mark.skipif(LIGGGHTS is None,
                                 reason="LIGGGHTS binary 'liggghts' not installed "
                                        "(apt-get install -y liggghts)")
@@ -98,17 +103,7 @@ def scene():
 
 def run_liggghts(workdir: Path, x, v, w, lo, hi):
     n = len(x)
-    lines = ["LIGGGHTS data", "", f"{n} atoms", "1 atom types", ""]
-    for axis, name in enumerate("xyz"):
-        lines.append(f"{float(lo[axis])!r} {float(hi[axis])!r} {name}lo {name}hi")
-    lines += ["", "Atoms", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} 1 {2 * R!r} {MAT.density!r} "
-                     + " ".join(repr(float(c)) for c in x[i]))
-    lines += ["", "Velocities", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*v[i], *w[i])))
-    (workdir / "data.in").write_text("\n".join(lines) + "\n")
+    write_spheres(workdir / "data.in", x, v, w, R, MAT.density, lo, hi)
     _, centre = plate_mesh()
     deck = f"""atom_style granular
 atom_modify map array
@@ -120,11 +115,7 @@ hard_particles yes
 read_data data.in
 neighbor {0.2 * R!r} bin
 neigh_modify delay 0 every 1 check yes
-fix m1 all property/global youngsModulus peratomtype {MAT.youngs_modulus!r}
-fix m2 all property/global poissonsRatio peratomtype {MAT.poisson_ratio!r}
-fix m3 all property/global coefficientRestitution peratomtypepair 1 {MAT.restitution!r}
-fix m4 all property/global coefficientFriction peratomtypepair 1 {MAT.friction!r}
-pair_style gran model hertz tangential history
+{liggghts_hertz_materials(MAT)}pair_style gran model hertz tangential history
 pair_coeff * *
 timestep {DT!r}
 fix cad all mesh/surface file cad.stl type 1
@@ -134,25 +125,8 @@ fix spin all move/mesh mesh plate rotate origin {float(centre[0])!r} {float(cent
 fix integr all nve/sphere
 run {STEPS}
 """  # noqa: E501
-    for i in range(1, n + 1):
-        names = []
-        for q in ("vx", "vy", "vz", "omegax", "omegay", "omegaz"):
-            deck += f"variable {q}_{i} equal {q}[{i}]\n"
-            names.append(f"${{{q}_{i}}}")
-        deck += f'print "P {i} {" ".join(names)}"\n'
-    (workdir / "deck.in").write_text(deck)
-    out = subprocess.run([LIGGGHTS, "-in", "deck.in", "-log", "none"], cwd=workdir,
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
-    rows = {}
-    for line in out.stdout.splitlines():
-        if line.startswith("P "):
-            parts = line.split()
-            rows[int(parts[1]) - 1] = [float(p) for p in parts[2:]]
-    assert len(rows) == n, out.stdout[-3000:]
-    data = np.array([rows[i] for i in range(n)])
+    data = final_state(run_deck(LIGGGHTS, workdir, deck + print_final_state(n)), n)
     return data[:, :3], data[:, 3:]
-
 
 def test_mesh_impacts_match_liggghts(tmp_path):
     cad, _ = static_mesh()

@@ -17,16 +17,15 @@ issue's 1 %.
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from peers import LAMMPS, write_spheres
 
 import grainsim
 
-LAMMPS = shutil.which("lmp")
 pytestmark = pytest.mark.skipif(LAMMPS is None,
                                 reason="LAMMPS binary 'lmp' not installed "
                                        "(apt-get install -y lammps)")
@@ -72,17 +71,8 @@ def run_lammps(workdir: Path, x, v, w, radius, density, lo, hi, coeffs: str, dt,
     ``frozen``: indices of spheres held by ``fix freeze`` (and not integrated).
     """
     n = len(x)
-    lines = ["LAMMPS data", "", f"{n} atoms", "1 atom types", ""]
-    for axis, name in enumerate("xyz"):
-        lines.append(f"{float(lo[axis])!r} {float(hi[axis])!r} {name}lo {name}hi")
-    lines += ["", "Atoms # sphere", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} 1 {2 * radius!r} {density!r} "
-                     + " ".join(repr(float(c)) for c in x[i]))
-    lines += ["", "Velocities", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*v[i], *w[i])))
-    (workdir / "data.in").write_text("\n".join(lines) + "\n")
+    write_spheres(workdir / "data.in", x, v, w, radius, density, lo, hi,
+                  atoms_header="Atoms # sphere")
     deck = f"""units si
 atom_style sphere
 atom_modify map array

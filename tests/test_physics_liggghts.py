@@ -16,16 +16,21 @@ issue's 1 %; the observed difference is ~1e-12, the 15 digits LIGGGHTS prints.
 from __future__ import annotations
 
 import math
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from peers import (
+    LIGGGHTS,
+    final_state,
+    liggghts_hertz_materials,
+    print_final_state,
+    run_deck,
+    write_spheres,
+)
 
 import grainsim
 
-LIGGGHTS = shutil.which("liggghts")
 pytestmark = pytest.mark.skipif(LIGGGHTS is None,
                                 reason="LIGGGHTS binary 'liggghts' not installed "
                                        "(apt-get install -y liggghts)")
@@ -66,17 +71,7 @@ def impact_scene(radius: float, speed: float):
 def run_liggghts(workdir: Path, x, v, w, radius, lo, hi, mat, dt, steps):
     """Run the scene in LIGGGHTS; returns final velocities and angular velocities."""
     n = len(x)
-    lines = ["LIGGGHTS data", "", f"{n} atoms", "1 atom types", ""]
-    for axis, name in enumerate("xyz"):
-        lines.append(f"{float(lo[axis])!r} {float(hi[axis])!r} {name}lo {name}hi")
-    lines += ["", "Atoms", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} 1 {2 * radius!r} {mat.density!r} "
-                     + " ".join(repr(float(c)) for c in x[i]))
-    lines += ["", "Velocities", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*v[i], *w[i])))
-    (workdir / "data.in").write_text("\n".join(lines) + "\n")
+    write_spheres(workdir / "data.in", x, v, w, radius, mat.density, lo, hi)
     deck = f"""atom_style granular
 atom_modify map array
 boundary f f f
@@ -87,36 +82,15 @@ hard_particles yes
 read_data data.in
 neighbor {0.2 * radius!r} bin
 neigh_modify delay 0 every 1 check yes
-fix m1 all property/global youngsModulus peratomtype {mat.youngs_modulus!r}
-fix m2 all property/global poissonsRatio peratomtype {mat.poisson_ratio!r}
-fix m3 all property/global coefficientRestitution peratomtypepair 1 {mat.restitution!r}
-fix m4 all property/global coefficientFriction peratomtypepair 1 {mat.friction!r}
-pair_style gran model hertz tangential history
+{liggghts_hertz_materials(mat)}pair_style gran model hertz tangential history
 pair_coeff * *
 timestep {dt!r}
 fix zw1 all wall/gran model hertz tangential history primitive type 1 zplane 0.0
 fix integr all nve/sphere
 run {steps}
-"""
-    for i in range(1, n + 1):
-        names = []
-        for q in ("vx", "vy", "vz", "omegax", "omegay", "omegaz"):
-            deck += f"variable {q}_{i} equal {q}[{i}]\n"
-            names.append(f"${{{q}_{i}}}")
-        deck += f'print "P {i} {" ".join(names)}"\n'
-    (workdir / "deck.in").write_text(deck)
-    out = subprocess.run([LIGGGHTS, "-in", "deck.in", "-log", "none"], cwd=workdir,
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    rows = {}
-    for line in out.stdout.splitlines():
-        if line.startswith("P "):
-            parts = line.split()
-            rows[int(parts[1]) - 1] = [float(p) for p in parts[2:]]
-    assert len(rows) == n, out.stdout[-2000:]
-    data = np.array([rows[i] for i in range(n)])
+{print_final_state(n)}"""
+    data = final_state(run_deck(LIGGGHTS, workdir, deck, timeout=120), n)
     return data[:, :3], data[:, 3:]
-
 
 MATERIALS = {
     # Chung & Ooi test 5/7 material: alumina, R = 2.5 mm, 3.9 m/s.

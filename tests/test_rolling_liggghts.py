@@ -22,16 +22,14 @@ for spin).
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from peers import LIGGGHTS, liggghts_hertz_materials, run_deck, sample_variables, write_spheres
 
 import grainsim
 
-LIGGGHTS = shutil.which("liggghts")
 pytestmark = pytest.mark.skipif(LIGGGHTS is None,
                                 reason="LIGGGHTS binary 'liggghts' not installed "
                                        "(apt-get install -y liggghts)")
@@ -51,23 +49,9 @@ def run_liggghts(workdir: Path, x, v, w, mat: grainsim.Material, rolling: str, s
     """
     n = len(x)
     lo, hi = np.array([-0.02, -0.02, 0.0]), np.array([0.02, 0.02, 0.02])
-    lines = ["LIGGGHTS data", "", f"{n} atoms", "1 atom types", ""]
-    for axis, name in enumerate("xyz"):
-        lines.append(f"{float(lo[axis])!r} {float(hi[axis])!r} {name}lo {name}hi")
-    lines += ["", "Atoms", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} 1 {2 * RADIUS!r} {mat.density!r} "
-                     + " ".join(repr(float(c)) for c in x[i]))
-    lines += ["", "Velocities", ""]
-    for i in range(n):
-        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*v[i], *w[i])))
-    (workdir / "data.in").write_text("\n".join(lines) + "\n")
-    names = []
-    variables = ""
-    for i in range(1, n + 1):
-        for q in QUANTITIES:
-            variables += f"variable {q}_{i} equal {q}[{i}]\n"
-            names.append(f"${{{q}_{i}}}")
+    write_spheres(workdir / "data.in", x, v, w, RADIUS, mat.density, lo, hi)
+    variables, names = sample_variables(n, QUANTITIES)
+    materials = liggghts_hertz_materials(mat, rolling=True)
     deck = f"""atom_style granular
 atom_modify map array
 boundary f f f
@@ -78,12 +62,7 @@ hard_particles yes
 read_data data.in
 neighbor {0.2 * RADIUS!r} bin
 neigh_modify delay 0 every 1 check yes
-fix m1 all property/global youngsModulus peratomtype {mat.youngs_modulus!r}
-fix m2 all property/global poissonsRatio peratomtype {mat.poisson_ratio!r}
-fix m3 all property/global coefficientRestitution peratomtypepair 1 {mat.restitution!r}
-fix m4 all property/global coefficientFriction peratomtypepair 1 {mat.friction!r}
-fix m5 all property/global coefficientRollingFriction peratomtypepair 1 {mat.rolling_friction!r}
-pair_style gran model hertz tangential history rolling_friction {rolling}
+{materials}pair_style gran model hertz tangential history rolling_friction {rolling}
 pair_coeff * *
 timestep {DT!r}
 fix gravi all gravity {G!r} vector 0.0 0.0 -1.0
@@ -95,15 +74,12 @@ thermo_style custom step
 thermo {steps}
 run {steps}
 """
-    (workdir / "deck.in").write_text(deck)
-    out = subprocess.run([LIGGGHTS, "-in", "deck.in", "-log", "none"], cwd=workdir,
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    rows = [[float(p) for p in line.split()[1:]] for line in out.stdout.splitlines()
+    stdout = run_deck(LIGGGHTS, workdir, deck)
+    rows = [[float(p) for p in line.split()[1:]] for line in stdout.splitlines()
             if line.startswith("S ")]
     # fix print also prints at the setup step (0) in some builds: keep the last steps/EVERY.
     rows = np.array(rows[-(steps // EVERY):])
-    assert rows.shape == (steps // EVERY, n * len(QUANTITIES)), out.stdout[-2000:]
+    assert rows.shape == (steps // EVERY, n * len(QUANTITIES)), stdout[-2000:]
     return rows.reshape(len(rows), n, len(QUANTITIES))
 
 

@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .contact_models import contact_force, spring_energy
+from .contact_models import HOOKE, contact_force, spring_energy
 
 __all__ = ["BARY_TOL", "CURVATURE", "FACE", "feature_flags", "triangle_geometry",
            "candidate_distances", "closest_point", "true_distance_sq", "mesh_contact_forces",
@@ -445,6 +445,9 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
             eny = d2 * rinv
             enz = d3 * rinv
             cr = radius - 0.5 * deltan
+            # Lever arm of spin and torque: the contact radius, the full radius for hooke
+            # (as the plane walls, grainsim.physics.walls).
+            arm = radius if model == HOOKE else cr
             # Wall velocity at q (rigid motion of the mesh).
             ox = qx - mesh_center[m, 0]
             oy = qy - mesh_center[m, 1]
@@ -459,13 +462,13 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
             vt1 = vr1 - vn * enx
             vt2 = vr2 - vn * eny
             vt3 = vr3 - vn * enz
-            wr1 = cr * omegas[i, 0] * rinv
-            wr2 = cr * omegas[i, 1] * rinv
-            wr3 = cr * omegas[i, 2] * rinv
+            wr1 = arm * omegas[i, 0] * rinv
+            wr2 = arm * omegas[i, 1] * rinv
+            wr3 = arm * omegas[i, 2] * rinv
             vtr1 = vt1 - (d3 * wr2 - d2 * wr3)
             vtr2 = vt2 - (d1 * wr3 - d3 * wr1)
             vtr3 = vt3 - (d2 * wr1 - d1 * wr2)
-            fn, ft1, ft2, ft3, s1, s2, s3 = contact_force(
+            fn, ft1, ft2, ft3, s1, s2, s3, _, _ = contact_force(
                 model, deltan, enx, eny, enz, vn, vtr1, vtr2, vtr3, h1, h2, h3,
                 radius, masses[i], mesh_props[m], wall_row, types[i], dt, update)
             g1 = fn * enx + ft1
@@ -474,9 +477,9 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
             f1 += g1
             f2 += g2
             f3 += g3
-            t1 += -cr * (eny * ft3 - enz * ft2)
-            t2 += -cr * (enz * ft1 - enx * ft3)
-            t3 += -cr * (enx * ft2 - eny * ft1)
+            t1 += -arm * (eny * ft3 - enz * ft2)
+            t2 += -arm * (enz * ft1 - enx * ft3)
+            t3 += -arm * (enx * ft2 - eny * ft1)
             worst = max(worst, deltan / radius)
             touched = True
             status[c] = 1 if feature == FACE else 2

@@ -1,0 +1,97 @@
+"""Running the peers (LIGGGHTS 3.8, LAMMPS) from tests: data files, decks, results.
+
+The peer tests write a data file of spheres, a deck that ends by printing each
+sphere's final state, run the peer binary and read the printed rows back;
+the pieces they share are here.  The binaries are Debian's ``liggghts`` and
+``lammps`` (``.ci/run`` installs both); tests skip where they are missing.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+LIGGGHTS = shutil.which("liggghts")
+LAMMPS = shutil.which("lmp")
+#: The final state printed by :func:`print_final_state`: velocity and spin.
+VELOCITY_AND_SPIN = ("vx", "vy", "vz", "omegax", "omegay", "omegaz")
+
+
+def write_spheres(path: Path, x, v, w, radius: float, density: float, lo, hi,
+                  atoms_header: str = "Atoms") -> None:
+    """A data file of spheres of one type (columns id type diameter density x y z).
+
+    ``x``, ``v``, ``w`` (N, 3): positions, velocities, spins; ``lo``, ``hi``
+    the box.  Values are written with ``repr`` (exact round trip).  LAMMPS
+    wants ``atoms_header="Atoms # sphere"``.
+    """
+    n = len(x)
+    lines = ["grainsim test data", "", f"{n} atoms", "1 atom types", ""]
+    for axis, name in enumerate("xyz"):
+        lines.append(f"{float(lo[axis])!r} {float(hi[axis])!r} {name}lo {name}hi")
+    lines += ["", atoms_header, ""]
+    for i in range(n):
+        lines.append(f"{i + 1} 1 {2 * radius!r} {density!r} "
+                     + " ".join(repr(float(c)) for c in x[i]))
+    lines += ["", "Velocities", ""]
+    for i in range(n):
+        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*v[i], *w[i])))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def liggghts_hertz_materials(mat, rolling: bool = False) -> str:
+    """LIGGGHTS ``fix property/global`` lines of one material (Hertz–Mindlin)."""
+    text = (f"fix m1 all property/global youngsModulus peratomtype {mat.youngs_modulus!r}\n"
+            f"fix m2 all property/global poissonsRatio peratomtype {mat.poisson_ratio!r}\n"
+            f"fix m3 all property/global coefficientRestitution peratomtypepair 1 "
+            f"{mat.restitution!r}\n"
+            f"fix m4 all property/global coefficientFriction peratomtypepair 1 "
+            f"{mat.friction!r}\n")
+    if rolling:
+        text += (f"fix m5 all property/global coefficientRollingFriction peratomtypepair 1 "
+                 f"{mat.rolling_friction!r}\n")
+    return text
+
+
+def sample_variables(n: int, quantities: Sequence[str]) -> tuple[str, list[str]]:
+    """Equal-style variables of each sphere's ``quantities`` and their ``${...}`` names."""
+    names = []
+    variables = ""
+    for i in range(1, n + 1):
+        for q in quantities:
+            variables += f"variable {q}_{i} equal {q}[{i}]\n"
+            names.append(f"${{{q}_{i}}}")
+    return variables, names
+
+
+def print_final_state(n: int, quantities: Sequence[str] = VELOCITY_AND_SPIN) -> str:
+    """Deck lines printing ``P <id> <quantities...>`` for every sphere (after the run)."""
+    variables, names = sample_variables(n, quantities)
+    k = len(quantities)
+    prints = "".join(f'print "P {i + 1} {" ".join(names[i * k:(i + 1) * k])}"\n'
+                     for i in range(n))
+    return variables + prints
+
+
+def run_deck(binary: str, workdir: Path, deck: str, timeout: float = 300.0) -> str:
+    """Write ``deck.in`` in ``workdir``, run ``binary`` on it there; its standard output."""
+    (workdir / "deck.in").write_text(deck)
+    out = subprocess.run([binary, "-in", "deck.in", "-log", "none"], cwd=workdir,
+                         capture_output=True, text=True, timeout=timeout)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+    return out.stdout
+
+
+def final_state(stdout: str, n: int) -> np.ndarray:
+    """The rows printed by :func:`print_final_state`, (N, quantities), in id order."""
+    rows = {}
+    for line in stdout.splitlines():
+        if line.startswith("P "):
+            parts = line.split()
+            rows[int(parts[1]) - 1] = [float(p) for p in parts[2:]]
+    assert len(rows) == n, stdout[-3000:]
+    return np.array([rows[i] for i in range(n)])
