@@ -295,3 +295,26 @@ def test_insertion_checks_overlaps_across_periodic_faces():
     assert len(plain) == 0
     near_face = sim.positions[len(x):, 0] < 0.8e-3
     assert near_face.any()    # some were placed where the images reach
+
+
+ROLLING = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                            restitution=0.5, friction=0.5, rolling_friction=0.1,
+                            normal_stiffness=500.0, normal_damping=3000.0)
+
+
+@pytest.mark.parametrize("model", ["hertz", "hooke"])
+def test_periodic_chute_with_rolling_resistance_resumes_bit_identically(model, tmp_path):
+    # The features together: periodic faces (pair shifts), a frozen base (infinite m*),
+    # EPSD2 rolling history (6 history columns) and either model, through a checkpoint
+    # and across thread counts.
+    whole = _run_chute(900, material=ROLLING, model=model, rolling_model="epsd2", threads=1)
+    assert np.abs(whole.state_dict()["pair_rolling"]).max() > 0.0   # rolling torques held
+    half = _run_chute(450, material=ROLLING, model=model, rolling_model="epsd2", threads=2)
+    path = tmp_path / "chute.npz"
+    save_checkpoint(path, half)
+    resumed = load_checkpoint(path).run(450)
+    for name in ("positions", "velocities", "angular_velocities", "images", "forces"):
+        np.testing.assert_array_equal(getattr(resumed, name), getattr(whole, name),
+                                      err_msg=name)
+    plain = _run_chute(900, material=ROLLING, model=model, rolling_model="none", threads=1)
+    assert not np.array_equal(plain.angular_velocities, whole.angular_velocities)
