@@ -33,27 +33,25 @@ extensions = [
     "numpydoc",
 ]
 
-# The gallery executes its examples (a few seconds each); GRAINSIM_DOCS_GALLERY=0
-# skips it for a quick build of the reference and guides.
-GALLERY = os.environ.get("GRAINSIM_DOCS_GALLERY", "1") != "0"
-if GALLERY:
-    extensions.append("sphinx_gallery.gen_gallery")
-    sphinx_gallery_conf = {
-        "examples_dirs": "examples",
-        "gallery_dirs": "auto_examples",
-        "filename_pattern": r"/plot_",
-        "download_all_examples": False,
-        "remove_config_comments": True,
-        # Same pictures on every build: no timestamps in the generated pages.
-        "show_memory": False,
-        "matplotlib_animations": False,
-    }
-    exclude_gallery = []
-else:
-    exclude_gallery = ["examples", "auto_examples", "gallery.rst"]
+# The gallery executes its examples (a few seconds each once the Numba kernels
+# are compiled); GRAINSIM_DOCS_GALLERY=0 builds its pages without running them
+# (sphinx-gallery's plot_gallery=False: code, no pictures) for a quick build.
+extensions.append("sphinx_gallery.gen_gallery")
+sphinx_gallery_conf = {
+    "examples_dirs": "examples",
+    "gallery_dirs": "auto_examples",
+    "filename_pattern": r"/plot_",
+    "plot_gallery": os.environ.get("GRAINSIM_DOCS_GALLERY", "1") != "0",
+    "download_all_examples": False,
+    "show_memory": False,
+    "matplotlib_animations": False,
+    # A failing example fails the build (as -W does for the rest).
+    "only_warn_on_example_error": False,
+}
 
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", *exclude_gallery]
+# examples/ holds the gallery sources; auto_examples/ is what Sphinx reads.
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "examples"]
 
 html_theme = "furo"
 html_title = f"grainsim {release}"
