@@ -31,20 +31,24 @@ print(f"large spheres: {degree[radii == large].mean():.2f}, "
       f"small: {degree[radii == small].mean():.2f}")
 
 # %%
-# The network in a slab of the packing: centres within 2 large radii of the
-# middle plane, segments between touching pairs whose centres both lie in it.
+# A cut through the middle of the packing: each sphere the plane y = side/2
+# cuts is drawn as its circle of intersection, and each contact between two
+# spheres whose centres lie within one large radius of the plane as a segment
+# between the centres (projected on the plane).
 
 mid = side / 2
-in_slab = np.abs(positions[:, 1] - mid) < 2 * large
-both = in_slab[i] & in_slab[j]
+depth = positions[:, 1] - mid
+cut = np.abs(depth) < radii
+near = np.abs(depth) < large
+both = near[i] & near[j]
 
-fig, ax = plt.subplots(figsize=(5.5, 5))
+fig, ax = plt.subplots(figsize=(5.5, 5.5))
 for size, color in ((small, "tab:orange"), (large, "tab:blue")):
-    sel = np.flatnonzero(in_slab & (radii == size))
-    for k in sel:  # spheres at their true radius, projected on the x-z plane
-        ax.add_patch(plt.Circle(positions[k, [0, 2]] * 1e3, size * 1e3, color=color, alpha=0.35,
+    for k in np.flatnonzero(cut & (radii == size)):
+        ax.add_patch(plt.Circle(positions[k, [0, 2]] * 1e3,
+                                np.sqrt(size**2 - depth[k] ** 2) * 1e3, color=color, alpha=0.45,
                                 lw=0))
-    ax.plot([], [], "o", color=color, alpha=0.5, label=f"r = {size * 1e3:g} mm")
+    ax.plot([], [], "o", color=color, alpha=0.6, label=f"r = {size * 1e3:g} mm")
 for a, b in zip(i[both], j[both]):
     ax.plot(positions[[a, b], 0] * 1e3, positions[[a, b], 2] * 1e3, color="k", lw=1)
 ax.set_xlim(0, side * 1e3)
@@ -52,7 +56,7 @@ ax.set_ylim(0, side * 1e3)
 ax.set_aspect("equal")
 ax.set_xlabel("x (mm)")
 ax.set_ylabel("z (mm)")
-ax.set_title("Contact network in a slab of a bidisperse packing")
-ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0))
+ax.set_title("Contact network, cut through a bidisperse packing")
+ax.legend(loc="upper right", framealpha=0.9)
 fig.tight_layout()
 plt.show()
