@@ -72,3 +72,33 @@ numpydoc_xref_param_type = False
 numpydoc_validation_checks = set()
 
 nitpicky = False
+
+
+# ``.. grainsim-cli-help:: [SUBCOMMAND]`` renders ``grainsim [SUBCOMMAND] --help``
+# from grainsim.cli.build_parser() at build time, so the CLI reference cannot
+# drift from the parser (sphinx-argparse would do the same with one more
+# dependency).
+from docutils import nodes  # noqa: E402
+from docutils.parsers.rst import Directive  # noqa: E402
+
+
+class CliHelp(Directive):
+    optional_arguments = 1
+
+    def run(self):
+        import argparse
+
+        from grainsim.cli import build_parser
+
+        parser = build_parser()
+        if self.arguments:
+            actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+            parser = actions[0].choices[self.arguments[0]]
+        # A fixed width, so the text does not depend on the terminal of the build.
+        os.environ["COLUMNS"] = "90"
+        text = parser.format_help()
+        return [nodes.literal_block(text, text)]
+
+
+def setup(app):
+    app.add_directive("grainsim-cli-help", CliHelp)
