@@ -8,17 +8,59 @@ the pieces they share are here.  The binaries are Debian's ``liggghts`` and
 
 from __future__ import annotations
 
+import math
 import shutil
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 LIGGGHTS = shutil.which("liggghts")
 LAMMPS = shutil.which("lmp")
+#: ``pytestmark`` of the tests that run each peer: skipped where it is not installed.
+NEEDS_LIGGGHTS = pytest.mark.skipif(LIGGGHTS is None,
+                                    reason="LIGGGHTS binary 'liggghts' not installed "
+                                           "(apt-get install -y liggghts)")
+NEEDS_LAMMPS = pytest.mark.skipif(LAMMPS is None,
+                                  reason="LAMMPS binary 'lmp' not installed "
+                                         "(apt-get install -y lammps)")
 #: The final state printed by :func:`print_final_state`: velocity and spin.
 VELOCITY_AND_SPIN = ("vx", "vy", "vz", "omegax", "omegay", "omegaz")
+
+
+def impact_scene(radius: float, speed: float, angles: Sequence[float],
+                 offset: float = 0.0):
+    """Spheres hitting the floor (z = 0) and spheres hitting resting spheres.
+
+    One shot per impact angle (degrees from the vertical), every third spinning
+    backwards at ``speed / (2 radius)``: a sphere falling onto the floor, and a
+    sphere falling onto a resting one, ``offset`` (m) off its line of centres
+    along x (0: vertical at release).  Returns positions, velocities, angular
+    velocities, box lo, box hi.
+    """
+    x, v, w = [], [], []
+    gap = 0.005 * radius
+    spacing = 6.0 * radius
+    for k, angle in enumerate(angles):
+        a = math.radians(angle)
+        vel = [speed * math.sin(a), 0.0, -speed * math.cos(a)]
+        spin = [0.0, (-0.5 if k % 3 == 2 else 0.0) * speed / radius, 0.0]
+        x.append([k * spacing, 0.0, radius + gap])                  # against the wall
+        v.append(vel)
+        w.append(spin)
+        base = [k * spacing, 4.0 * spacing, 4.0 * spacing]            # a resting sphere
+        x.append(base)
+        v.append([0.0, 0.0, 0.0])
+        w.append([0.0, 0.0, 0.0])
+        x.append([base[0] + offset, base[1], base[2] + 2.0 * radius + gap])
+        v.append(vel)
+        w.append(spin)
+    x, v, w = np.array(x), np.array(v), np.array(w)
+    lo = np.array([-spacing, -spacing, 0.0])
+    hi = np.array([len(angles) * spacing, 6.0 * spacing, 6.0 * spacing])
+    return x, v, w, lo, hi
 
 
 def write_spheres(path: Path, x, v, w, radius: float, density: float, lo, hi,

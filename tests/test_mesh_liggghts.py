@@ -18,9 +18,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 from peers import (
     LIGGGHTS,
+    NEEDS_LIGGGHTS,
     final_state,
     liggghts_hertz_materials,
     print_final_state,
@@ -31,9 +31,7 @@ from peers import (
 import grainsim
 from grainsim.mesh import Mesh
 
-pytestmark = pytest.mark.skipif(LIGGGHTS is None,
-                                reason="LIGGGHTS binary 'liggghts' not installed "
-                                       "(apt-get install -y liggghts)")
+pytestmark = NEEDS_LIGGGHTS
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)

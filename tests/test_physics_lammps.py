@@ -16,52 +16,20 @@ issue's 1 %.
 
 from __future__ import annotations
 
-import math
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from peers import LAMMPS, write_spheres
+from peers import LAMMPS, NEEDS_LAMMPS, impact_scene, write_spheres
 
 import grainsim
 
-pytestmark = pytest.mark.skipif(LAMMPS is None,
-                                reason="LAMMPS binary 'lmp' not installed "
-                                       "(apt-get install -y lammps)")
+pytestmark = NEEDS_LAMMPS
 
 ANGLES = (0.0, 10.0, 20.0, 30.0, 45.0, 60.0, 75.0)
 RADIUS = 1e-3
 SPEED = 1.0
-
-
-def impact_scene(radius: float, speed: float):
-    """Spheres hitting the floor (z = 0) and spheres hitting resting spheres.
-
-    Returns positions, velocities, angular velocities, box lo, box hi.
-    """
-    x, v, w = [], [], []
-    gap = 0.005 * radius
-    spacing = 6.0 * radius
-    for k, angle in enumerate(ANGLES):
-        a = math.radians(angle)
-        vel = [speed * math.sin(a), 0.0, -speed * math.cos(a)]
-        spin = [0.0, (-0.5 if k % 3 == 2 else 0.0) * speed / radius, 0.0]
-        x.append([k * spacing, 0.0, radius + gap])
-        v.append(vel)
-        w.append(spin)
-        base = [k * spacing, 4.0 * spacing, 4.0 * spacing]
-        x.append(base)
-        v.append([0.0, 0.0, 0.0])
-        w.append([0.0, 0.0, 0.0])
-        # Off the line of centres by a tenth of a radius: a truly oblique pair contact.
-        x.append([base[0] + 0.1 * radius, base[1], base[2] + 2.0 * radius + gap])
-        v.append(vel)
-        w.append(spin)
-    x, v, w = np.array(x), np.array(v), np.array(w)
-    lo = np.array([-spacing, -spacing, 0.0])
-    hi = np.array([len(ANGLES) * spacing, 6.0 * spacing, 6.0 * spacing])
-    return x, v, w, lo, hi
 
 
 def run_lammps(workdir: Path, x, v, w, radius, density, lo, hi, coeffs: str, dt, steps,
@@ -132,7 +100,7 @@ CASES = {
 def test_hooke_oblique_impacts_match_lammps(name, tmp_path):
     mat, coeffs = CASES[name]
     dt, steps = 2e-6, 600
-    x, v, w, lo, hi = impact_scene(RADIUS, SPEED)
+    x, v, w, lo, hi = impact_scene(RADIUS, SPEED, ANGLES, offset=0.1 * RADIUS)
     v_ref, w_ref = run_lammps(tmp_path, x, v, w, RADIUS, mat.density, lo, hi, coeffs, dt,
                               steps)
 
@@ -160,7 +128,7 @@ def test_impacts_on_frozen_spheres_match_lammps_fix_freeze(tmp_path):
     frozen sphere is the moving sphere's mass, which changes the damping by 2x."""
     mat, coeffs = CASES["defaults"]
     dt, steps = 2e-6, 600
-    x, v, w, lo, hi = impact_scene(RADIUS, SPEED)
+    x, v, w, lo, hi = impact_scene(RADIUS, SPEED, ANGLES, offset=0.1 * RADIUS)
     frozen = np.zeros(len(x), bool)
     frozen[1::3] = True
     v_ref, w_ref = run_lammps(tmp_path, x, v, w, RADIUS, mat.density, lo, hi, coeffs, dt,

@@ -15,14 +15,15 @@ issue's 1 %; the observed difference is ~1e-12, the 15 digits LIGGGHTS prints.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from peers import (
     LIGGGHTS,
+    NEEDS_LIGGGHTS,
     final_state,
+    impact_scene,
     liggghts_hertz_materials,
     print_final_state,
     run_deck,
@@ -31,41 +32,9 @@ from peers import (
 
 import grainsim
 
-pytestmark = pytest.mark.skipif(LIGGGHTS is None,
-                                reason="LIGGGHTS binary 'liggghts' not installed "
-                                       "(apt-get install -y liggghts)")
+pytestmark = NEEDS_LIGGGHTS
 
 ANGLES = (0.0, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0)
-
-
-def impact_scene(radius: float, speed: float):
-    """Spheres hitting the floor (z = 0) and spheres hitting resting spheres.
-
-    Returns positions, velocities, angular velocities, box lo, box hi.
-    """
-    x, v, w = [], [], []
-    gap = 0.005 * radius
-    spacing = 6.0 * radius
-    for k, angle in enumerate(ANGLES):
-        a = math.radians(angle)
-        vel = [speed * math.sin(a), 0.0, -speed * math.cos(a)]
-        spin = [0.0, (-0.5 if k % 3 == 2 else 0.0) * speed / radius, 0.0]
-        # Against the wall.
-        x.append([k * spacing, 0.0, radius + gap])
-        v.append(vel)
-        w.append(spin)
-        # Against a resting sphere (line of centres vertical at release).
-        base = [k * spacing, 4.0 * spacing, 4.0 * spacing]
-        x.append(base)
-        v.append([0.0, 0.0, 0.0])
-        w.append([0.0, 0.0, 0.0])
-        x.append([base[0], base[1], base[2] + 2.0 * radius + gap])
-        v.append(vel)
-        w.append(spin)
-    x, v, w = np.array(x), np.array(v), np.array(w)
-    lo = np.array([-spacing, -spacing, 0.0])
-    hi = np.array([len(ANGLES) * spacing, 6.0 * spacing, 6.0 * spacing])
-    return x, v, w, lo, hi
 
 
 def run_liggghts(workdir: Path, x, v, w, radius, lo, hi, mat, dt, steps):
@@ -105,7 +74,7 @@ MATERIALS = {
 @pytest.mark.parametrize("name", sorted(MATERIALS))
 def test_oblique_impacts_match_liggghts(name, tmp_path):
     mat, radius, speed, dt, steps = MATERIALS[name]
-    x, v, w, lo, hi = impact_scene(radius, speed)
+    x, v, w, lo, hi = impact_scene(radius, speed, ANGLES)
     v_ref, w_ref = run_liggghts(tmp_path, x, v, w, radius, lo, hi, mat, dt, steps)
 
     sim = grainsim.Simulation.from_arrays(x, np.full(len(x), radius), v, w, box=(lo, hi),

@@ -26,13 +26,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from peers import LIGGGHTS, liggghts_hertz_materials, run_deck, sample_variables, write_spheres
+from peers import (
+    LIGGGHTS,
+    NEEDS_LIGGGHTS,
+    liggghts_hertz_materials,
+    run_deck,
+    sample_variables,
+    write_spheres,
+)
 
 import grainsim
 
-pytestmark = pytest.mark.skipif(LIGGGHTS is None,
-                                reason="LIGGGHTS binary 'liggghts' not installed "
-                                       "(apt-get install -y liggghts)")
+pytestmark = NEEDS_LIGGGHTS
 
 RADIUS = 1e-3
 G = 9.81
