@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .contact import find_contacts
+from .contact.validation import validate_real
 from .observables import validate_region
 from .packing import DISTRIBUTIONS, random_radii
 from .physics.materials import sphere_mass
@@ -45,24 +46,10 @@ __all__ = ["Insertion"]
 def _positive(name: str, value: Any, allow_none: bool = True) -> float | None:
     if value is None and allow_none:
         return None
-    if isinstance(value, (bool, str, bytes)):  # float() takes "5" and True: not numbers
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    number = validate_real(value, name)
     if not (math.isfinite(number) and number > 0):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
     return number
-
-
-def _real(name: str, value: Any) -> float:
-    if isinstance(value, (bool, str, bytes)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
 
 
 class Insertion:
@@ -137,17 +124,17 @@ class Insertion:
         if v.dtype.kind not in "iuf" or v.shape != (3,) or not np.all(np.isfinite(v)):
             raise ValueError(f"velocity must be a finite 3-vector, got {velocity!r}")
         self.velocity = v.astype(np.float64)
-        spread = _real("velocity_spread", velocity_spread)
+        spread = validate_real(velocity_spread, "velocity_spread")
         if not (math.isfinite(spread) and spread >= 0):
             raise ValueError(f"velocity_spread must be >= 0, got {velocity_spread!r}")
         self.velocity_spread = spread
         if isinstance(type, bool) or not isinstance(type, (int, np.integer)) or type < 0:
             raise ValueError(f"type must be an integer >= 0, got {type!r}")
         self.type = int(type)
-        self.start = _real("start", start)
+        self.start = validate_real(start, "start")
         if not (math.isfinite(self.start) and self.start >= 0):
             raise ValueError(f"start must be a time >= 0, got {start!r}")
-        self.stop = None if stop is None else _real("stop", stop)
+        self.stop = None if stop is None else validate_real(stop, "stop")
         if self.stop is not None and not (math.isfinite(self.stop) and self.stop > self.start):
             raise ValueError(f"stop must be a time after start={self.start!r}, got {stop!r}")
         every = 100 if every is None else every

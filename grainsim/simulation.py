@@ -236,6 +236,18 @@ _PARTICLE_ARRAYS = ("_ids", "_radii", "_mass", "_inv_mass", "_inv_inertia", "_ty
                     "_removed_by", "_images")
 
 
+def _without_frozen_pairs(pairs: np.ndarray, frozen: np.ndarray,
+                          *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``arrays`` (rows matching ``pairs``, (M, 2) indices into ``frozen``) without the
+    rows of pairs of two frozen particles; the same arrays where there are none."""
+    if not len(pairs):
+        return arrays
+    both = frozen[pairs[:, 0]] & frozen[pairs[:, 1]]
+    if not both.any():
+        return arrays
+    return tuple(a[~both] for a in arrays)
+
+
 def _grown(array: np.ndarray, rows: int) -> np.ndarray:
     """``array`` extended to ``rows`` rows (new rows uninitialised), sharing its buffer.
 
@@ -671,11 +683,9 @@ class Simulation:
         contacts = find_contacts(self._x, self._radii, grid=self.grid,
                                  cell_size=self.cell_size, margin=self.skin,
                                  box=(self.box.lo, self.box.hi), periodic=self._periodic)
-        pairs, distances = contacts.pairs, contacts.distances
-        if len(pairs) and self._any_frozen:
-            # Frozen particles never meet each other (see _build): they may overlap.
-            apart = ~(self._frozen[pairs[:, 0]] & self._frozen[pairs[:, 1]])
-            pairs, distances = pairs[apart], distances[apart]
+        # Frozen particles never meet each other (see _build): they may overlap.
+        pairs, distances = _without_frozen_pairs(contacts.pairs, self._frozen,
+                                                 contacts.pairs, contacts.distances)
         if len(pairs):
             ri = self._radii[pairs[:, 0]]
             rj = self._radii[pairs[:, 1]]
@@ -1823,10 +1833,9 @@ class Simulation:
                                   periodic=self._periodic)
             local_pairs, shifts = found.pairs, found.shifts
             build = float(found.stats.get("build_seconds", 0.0))
-            if self._any_frozen and len(local_pairs):
-                both = frozen[local[local_pairs[:, 0]]] & frozen[local[local_pairs[:, 1]]]
-                if both.any():
-                    local_pairs, shifts = local_pairs[~both], shifts[~both]
+            if self._any_frozen:
+                local_pairs, shifts = _without_frozen_pairs(local[local_pairs], frozen,
+                                                            local_pairs, shifts)
         else:
             local_pairs, shifts = np.empty((0, 2), np.int64), np.empty((0, 3), np.int64)
             build = 0.0

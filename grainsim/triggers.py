@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from .contact.validation import validate_real
+
 __all__ = ["Trigger", "Periodic", "PeriodicTime"]
 
 
@@ -101,10 +103,7 @@ class PeriodicTime(Periodic):
     """
 
     def __init__(self, interval: float, dt: float, phase: int = 0) -> None:
-        for name, value in (("interval", interval), ("dt", dt)):
-            if isinstance(value, (bool, str, bytes)):  # float() would take "0.1" and True
-                raise ValueError(f"{name} must be a number, got {value!r}")
-        interval, dt = float(interval), float(dt)
+        interval, dt = validate_real(interval, "interval"), validate_real(dt, "dt")
         if not (math.isfinite(interval) and interval > 0):
             raise ValueError(f"interval must be positive and finite, got {interval!r}")
         if not (math.isfinite(dt) and dt > 0):

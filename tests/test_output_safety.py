@@ -311,7 +311,7 @@ def test_out_beside_the_scene_keeps_the_users_scene_file(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "scene.toml", "--out", ".", "--quiet"]) == 0
     assert scene.read_text() == text
-    assert (tmp_path / SCENE_NAME).exists() and SCENE_NAME != "scene.toml"
+    assert (tmp_path / SCENE_NAME).exists()
     assert "my notes" not in (tmp_path / SCENE_NAME).read_text()
 
 

@@ -266,12 +266,11 @@ threads = 1
     assert sim.box.periodic == ("x", "y") and sim.box.walls == ("z-",)
     sim.run(400)
     assert np.abs(sim.images).sum() > 0
-    meshio = pytest.importorskip("meshio")
+    pytest.importorskip("meshio")
     from grainsim.io.vtk import particle_mesh
     points = particle_mesh(sim).points
     assert np.all((points[:, :2] >= 0.0) & (points[:, :2] < 0.01))
     np.testing.assert_array_equal(points, sim.positions)
-    assert meshio is not None
     # The round trip through TOML keeps the periodic axes.
     again = parse_scene(scene.to_toml(), tmp_path / "again.toml")
     assert again.config["box"]["periodic"] == ["x", "y"]

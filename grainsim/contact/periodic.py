@@ -55,6 +55,7 @@ import numpy as np
 
 from .grid import Grid
 from .pairs import Contacts, empty_contacts
+from .validation import validate_cell_size, validate_margin, validate_particles
 
 __all__ = ["AXES", "validate_periodic", "validate_periodic_box", "check_inside",
            "periodic_reach_check", "wrap_positions", "ghost_images", "PeriodicGrid"]
@@ -266,10 +267,8 @@ def canonical_pairs(first: np.ndarray, second: np.ndarray, shift: np.ndarray,
     keep = np.ones(first.size, np.bool_)
     keep[1:] = (first[1:] != first[:-1]) | (second[1:] != second[:-1])
     first, second, shift, distance = first[keep], second[keep], shift[keep], distance[keep]
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(first, minlength=n), out=offsets[1:])
     return Contacts(np.stack([first, second], axis=1).astype(np.int64),
-                    np.ascontiguousarray(distance), offsets, stats,
+                    np.ascontiguousarray(distance), _offsets(first, n), stats,
                     np.ascontiguousarray(shift, dtype=np.int64))
 
 
@@ -347,7 +346,6 @@ class PeriodicGrid(Grid):
     def __init__(self, positions: Any, radii: Any, cell_size: float | None = None,  # noqa: D417
                  margin: float = 0.0, *, inner: type, box: Any, periodic: Any) -> None:
         periodic = validate_periodic(periodic)
-        from .validation import validate_cell_size, validate_margin, validate_particles
         positions, radii = validate_particles(positions, radii)
         margin = validate_margin(margin)
         validate_cell_size(cell_size)
@@ -398,14 +396,12 @@ class PeriodicGrid(Grid):
         # Here b is a ghost.  Keep exactly the pairs whose lower-*sphere*-index end is an
         # original: a original and of the lower sphere index (a ghost a, with b > a,
         # would make both ends ghosts; ia > ib is the same pair seen from ib's original).
-        ib = self._ghost_of[b - n] if self.ghosts else b
+        ib = self._ghost_of[b - n]
         keep = (a < n) & (a < ib)
         a, b, ib = a[keep], b[keep], ib[keep]
-        distance = ghost_distance[keep]
         # The other end, b, carries the shift, from the lower index to the higher.
-        shift = self._ghost_shift[b - n] if self.ghosts else np.zeros((0, 3), np.int64)
-        ia = a
-        across = canonical_pairs(ia, ib, shift, distance, n, stats)
+        across = canonical_pairs(a, ib, self._ghost_shift[b - n], ghost_distance[keep], n,
+                                 stats)
         result = merge_pairs(found.pairs[inner], found.distances[inner], across, n, stats)
         stats["entries"] = self.grid.entries
         stats["query_seconds"] = stats.get("query_seconds", 0.0) + time.perf_counter() - t0

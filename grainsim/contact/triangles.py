@@ -17,12 +17,11 @@ triangle index.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
 from ..physics.triangles import true_distance_sq
+from .layout import cell_coordinate, key_of_cell
 
 __all__ = ["TriangleGrid", "bin_triangles", "search_candidates", "brute_candidates"]
 
@@ -32,8 +31,15 @@ MAX_CELLS_PER_ITEM = 8
 
 @njit(cache=True, inline="always")
 def _cell(x, origin, h, n):
-    c = int(math.floor((x - origin) / h))
-    return min(max(c, 0), n - 1)
+    return cell_coordinate(x, origin, h, n)
+
+
+@njit(cache=True, inline="always")
+def _box_cells(t, tri_lo, tri_hi, origin, h, nx, ny, nz):
+    """Cell ranges ``x0, x1, y0, y1, z0, z1`` (inclusive) of triangle ``t``'s box."""
+    return (_cell(tri_lo[t, 0], origin[0], h, nx), _cell(tri_hi[t, 0], origin[0], h, nx),
+            _cell(tri_lo[t, 1], origin[1], h, ny), _cell(tri_hi[t, 1], origin[1], h, ny),
+            _cell(tri_lo[t, 2], origin[2], h, nz), _cell(tri_hi[t, 2], origin[2], h, nz))
 
 
 @njit(cache=True)
@@ -50,31 +56,21 @@ def bin_triangles(tri_lo, tri_hi, origin, h, nx, ny, nz):
     count = np.zeros(ncell + 1, np.int64)
     t_count = tri_lo.shape[0]
     for t in range(t_count):
-        x0 = _cell(tri_lo[t, 0], origin[0], h, nx)
-        x1 = _cell(tri_hi[t, 0], origin[0], h, nx)
-        y0 = _cell(tri_lo[t, 1], origin[1], h, ny)
-        y1 = _cell(tri_hi[t, 1], origin[1], h, ny)
-        z0 = _cell(tri_lo[t, 2], origin[2], h, nz)
-        z1 = _cell(tri_hi[t, 2], origin[2], h, nz)
+        x0, x1, y0, y1, z0, z1 = _box_cells(t, tri_lo, tri_hi, origin, h, nx, ny, nz)
         for z in range(z0, z1 + 1):
             for y in range(y0, y1 + 1):
                 for x in range(x0, x1 + 1):
-                    count[(z * ny + y) * nx + x + 1] += 1
+                    count[key_of_cell(x, y, z, nx, ny) + 1] += 1
     for c in range(ncell):
         count[c + 1] += count[c]
     fill = count[:-1].copy()
     cell_tri = np.empty(count[ncell], np.int64)
     for t in range(t_count):
-        x0 = _cell(tri_lo[t, 0], origin[0], h, nx)
-        x1 = _cell(tri_hi[t, 0], origin[0], h, nx)
-        y0 = _cell(tri_lo[t, 1], origin[1], h, ny)
-        y1 = _cell(tri_hi[t, 1], origin[1], h, ny)
-        z0 = _cell(tri_lo[t, 2], origin[2], h, nz)
-        z1 = _cell(tri_hi[t, 2], origin[2], h, nz)
+        x0, x1, y0, y1, z0, z1 = _box_cells(t, tri_lo, tri_hi, origin, h, nx, ny, nz)
         for z in range(z0, z1 + 1):
             for y in range(y0, y1 + 1):
                 for x in range(x0, x1 + 1):
-                    k = (z * ny + y) * nx + x
+                    k = key_of_cell(x, y, z, nx, ny)
                     cell_tri[fill[k]] = t
                     fill[k] += 1
     return count, cell_tri
@@ -101,7 +97,7 @@ def _visit(i, positions, radii, margin, max_slack, tri_x, tri_n, tri_bary, tri_l
     for z in range(z0, z1 + 1):
         for y in range(y0, y1 + 1):
             for x in range(x0, x1 + 1):
-                cell = (z * ny + y) * nx + x
+                cell = key_of_cell(x, y, z, nx, ny)
                 for s in range(cell_start[cell], cell_start[cell + 1]):
                     t = cell_tri[s]
                     # Boxes disjoint: no contact possible.

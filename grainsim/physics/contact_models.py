@@ -73,9 +73,12 @@ unit effective mass (``m* gamma``) instead of from a restitution; the
 tangential dashpot acts while sliding too, and the spring is rescaled so
 that spring plus dashpot sit on the Coulomb limit; and the kinematics use the
 full radii (LAMMPS): ``vtr = vt - (r_i w_i + r_j w_j) x en``, torques
-``-r_i (en x Ft)`` and ``-r_j (en x Ft)`` (walls: ``r``).  LAMMPS' ``fix
-freeze`` rule for ``m*`` (a frozen partner's mass ignored) is not applied:
-``m*`` is always ``m_i m_j / (m_i + m_j)``.
+``-r_i (en x Ft)`` and ``-r_j (en x Ft)`` (walls: ``r``).
+
+Frozen particles (every model), as LAMMPS' and LIGGGHTS' ``fix freeze``: a
+frozen body comes in with an infinite mass, so ``m*`` of its contact is the
+other body's mass (:func:`pair_contact`); two frozen bodies never form a pair
+(the engine leaves such pairs out of its list).
 
 Rolling resistance (any model) is :mod:`grainsim.physics.rolling`.
 """

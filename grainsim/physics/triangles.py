@@ -10,9 +10,11 @@ on an edge or at a corner (the nearest of the three clamped edge segments).
 Contact when ``|c - q| < r``; then, exactly as a plane wall
 (:mod:`grainsim.physics.walls`): ``delta = r - |c - q|``, ``en`` from ``q`` to
 ``c``, ``R* = r``, ``m* = m``, the mesh material mixed with the particle's,
-contact radius ``cr = r - delta / 2``, relative velocity
-``v_i - v_wall(q) - cr w_i x en`` with the wall velocity of a moving mesh at
-``q``, torque ``-cr (en x Ft)``, the same force law
+contact radius ``cr = r - delta / 2`` as lever arm (``r`` for the hooke
+model, as LAMMPS' walls), relative velocity ``v_i - v_wall(q) - arm w_i x en``
+with the wall velocity of a moving mesh at ``q``, torque ``-arm (en x Ft)``,
+no rolling resistance (the engine refuses rolling friction with meshes), the
+same force law
 (:func:`grainsim.physics.contact_models.contact_force`) and a tangential
 spring per (particle, triangle) contact, projected onto the current tangent
 plane every step.

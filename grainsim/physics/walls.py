@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from ..contact.periodic import AXES, box_lengths, validate_periodic
 from .contact_models import _MUR, HOOKE, contact_force, spring_energy
 from .rolling import ROLL_EPSD2, rolling_torque
 
@@ -80,7 +81,6 @@ class Box:
         if not np.all(lo < hi):
             raise ValueError(f"box needs lo < hi on every axis, got lo={lo.tolist()} "
                              f"hi={hi.tolist()}")
-        from ..contact.periodic import AXES, validate_periodic
         flags = validate_periodic(periodic)
         if walls is None:
             walls = tuple(f for f in FACES if not flags[FACES.index(f) // 2])
@@ -105,12 +105,12 @@ class Box:
     @property
     def periodic_flags(self) -> np.ndarray:
         """Whether each axis is periodic, shape (3,) bool."""
-        return np.array([a in self.periodic for a in "xyz"], np.bool_)
+        return np.array([a in self.periodic for a in AXES], np.bool_)
 
     @property
     def lengths(self) -> np.ndarray:
         """Box length ``hi - lo`` along periodic axes, 0 along the others, shape (3,)."""
-        return np.where(self.periodic_flags, self.hi - self.lo, 0.0)
+        return box_lengths(self.lo, self.hi, self.periodic_flags)
 
     @property
     def wall_axis(self) -> np.ndarray:
