@@ -146,3 +146,62 @@ def test_interrupted_scene_with_a_rotating_mesh_resumes_bit_identically(tmp_path
     assert [[r.split(",")[k] for k in keep] for r in a[1:] if r] == \
         [[r.split(",")[k] for k in keep] for r in b[1:] if r]
     assert "mesh_drum_fz" in columns
+
+
+STATIC = 'shape = "cylinder"\nparams = { radius = 0.02, length = 0.01, segments = 24, ' \
+         'axis = [0.0, 1.0, 0.0] }\nmaterial = "steel"'
+
+
+def _listed(pvd):
+    return [e.get("file") for e in ET.parse(pvd).getroot().findall("./Collection/DataSet")]
+
+
+def test_a_static_mesh_is_written_once_and_listed_at_every_frame(tmp_path):
+    path = tmp_path / "drum.toml"
+    path.write_text(SCENE.replace("MESH", STATIC))
+    run_scene(path, directory=tmp_path / "out", quiet=True)
+    out = tmp_path / "out"
+    assert _listed(out / "mesh_drum.pvd") == ["mesh_drum.vtu"] * 3   # steps 0, 30, 60
+    assert len(_listed(out / "particles.pvd")) == 3
+    assert sorted(p.name for p in out.glob("mesh_*")) == ["mesh_drum.pvd", "mesh_drum.vtu"]
+
+
+def test_mesh_frames_are_run_outputs_refused_overwritten_and_carried(tmp_path):
+    from grainsim.io import resume_run
+    from grainsim.io.output_folder import OutputFolderError
+
+    path = tmp_path / "drum.toml"
+    path.write_text(SCENE.replace("MESH", GENERATED))
+    out = tmp_path / "out"
+    first = run_scene(path, directory=out, quiet=True, stop_at=40)
+    frames = sorted(p.name for p in out.glob("mesh_drum_*.vtu"))
+    assert frames == ["mesh_drum_000000.vtu", "mesh_drum_000030.vtu"]
+    # Another run into the folder is refused: the mesh frames are in its way too.
+    only_mesh = tmp_path / "only_mesh"
+    only_mesh.mkdir()
+    (only_mesh / "mesh_drum_000090.vtu").write_text("stale")
+    with pytest.raises(OutputFolderError, match="mesh_drum_000090.vtu"):
+        run_scene(path, directory=only_mesh, quiet=True)
+    # --overwrite deletes them first: no stale frame is left beside the new index.
+    run_scene(path, directory=only_mesh, quiet=True, overwrite=True)
+    assert not (only_mesh / "mesh_drum_000090.vtu").exists()
+    # Resuming elsewhere carries the mesh frames the index lists, so it lists files beside it.
+    elsewhere = tmp_path / "elsewhere"
+    resume_run(first.checkpoint, directory=elsewhere, quiet=True)
+    listed = _listed(elsewhere / "mesh_drum.pvd")
+    assert listed[:2] == frames and len(listed) == 3
+    assert all((elsewhere / name).is_file() for name in listed)
+
+
+def test_overwrite_never_deletes_a_mesh_file_the_scene_reads(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    cylinder(0.02, 0.01, segments=24, axis=(0, 1, 0)).to_file(out / "mesh_drum.stl")
+    import meshio
+    meshio.write(out / "mesh_drum.vtu", meshio.read(out / "mesh_drum.stl"))
+    path = out / "drum.toml"
+    path.write_text(SCENE.replace("MESH", 'file = "mesh_drum.vtu"\nmaterial = "steel"'))
+    from grainsim.io.output_folder import OutputFolderError
+    with pytest.raises(OutputFolderError):
+        run_scene(path, directory=out, quiet=True, overwrite=True)
+    assert (out / "mesh_drum.vtu").is_file()

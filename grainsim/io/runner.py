@@ -66,13 +66,14 @@ CHECKPOINT_NAME = "checkpoint.npz"
 LOG_NAME = "log.csv"
 SUMMARY_NAME = "summary.txt"
 SCENE_NAME = "scene.used.toml"
-#: VTK series a run writes: ``<kind>_<step>.vtu`` files and ``<kind>.pvd``.
+#: VTK series a run writes: ``<kind>_<step>.vtu`` files and ``<kind>.pvd``; each
+#: mesh adds ``mesh_<name>.pvd`` with ``mesh_<name>_<step>.vtu`` (or ``mesh_<name>.vtu``).
 VTK_KINDS = ("particles", "contacts")
 #: Every file a run writes into its output folder (what is "in the way" of a new run).
 RUN_OUTPUTS = OutputNames(
     names=(SCENE_NAME, LOG_NAME, CHECKPOINT_NAME, SUMMARY_NAME,
            *(f"{kind}.pvd" for kind in VTK_KINDS)),
-    patterns=tuple(f"{kind}_*.vtu" for kind in VTK_KINDS))
+    patterns=(*(f"{kind}_*.vtu" for kind in VTK_KINDS), "mesh_*.vtu", "mesh_*.pvd"))
 #: Target wall-clock seconds between two checks for interrupts / progress updates.
 _CHUNK_SECONDS = 0.2
 
@@ -240,10 +241,6 @@ class Runner:
                                         f"{resume}, or choose another output folder"):
             return self._run(stop_at)
 
-    def _vtk_kinds(self) -> list[str]:
-        return [VTK_KINDS[0]] + ([VTK_KINDS[1]] if self.vtk is not None and self.vtk.contacts
-                                 else [])
-
     def _frames_so_far(self, start_step: int) -> list[tuple[float, int]]:
         """The resumed index's frames up to ``start_step`` whose files are in the folder.
 
@@ -256,7 +253,7 @@ class Runner:
         for time_, step in self.vtk.entries:
             if step > start_step:
                 continue
-            names = [self.vtk.file_name(kind, step) for kind in self._vtk_kinds()]
+            names = self.vtk.frame_files(step)
             if self.frames_from is not None and self.frames_from != self.directory:
                 for name in names:
                     _carry(self.frames_from / name, self.directory / name)
@@ -274,6 +271,7 @@ class Runner:
                              existing=self.resume_state.get("log") if start_step > 0 else None)
         self.log.open(sim)
         if self.vtk is not None:
+            self.vtk.prepare(sim)
             self.vtk.entries = self._frames_so_far(start_step)
             if start_step > 0:
                 self.vtk.write_indices()
@@ -379,7 +377,8 @@ def _scene_threads(threads: int | None, scene: Scene) -> int | None:
 def _scene_inputs(scene: Scene) -> tuple[Path | None, ...]:
     """The files a scene was read from: no output may replace them."""
     particles = scene.config.get("particles", {}).get("file")
-    return (scene.path, Path(particles) if particles else None)
+    meshes = [Path(spec["file"]) for spec in scene.config.get("meshes", []) if "file" in spec]
+    return (scene.path, Path(particles) if particles else None, *meshes)
 
 
 def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,

@@ -11,8 +11,9 @@ Per output step the writer produces
   ``tangential_force`` (N, on the particle of smaller id, from the other),
   ``id_first``, ``id_second``;
 
-- ``mesh_<name>_<step>.vtu`` for each triangle mesh of the simulation: its
-  triangles where they are at that step (moving meshes move in ParaView),
+- ``mesh_<name>_<step>.vtu`` for each moving triangle mesh of the simulation:
+  its triangles where they are at that step (moving meshes move in ParaView),
+  and ``mesh_<name>.vtu``, written once, for a mesh that does not move,
   with the cell array ``triangle`` (index in the mesh);
 
 and keeps ``particles.pvd`` (and ``contacts.pvd``, ``mesh_<name>.pvd``), ParaView's time-series
@@ -146,11 +147,29 @@ class VTKWriter:
         self.contacts = contacts
         self.step_digits = step_digits
         self.entries: list[tuple[float, int]] = list(entries or [])
-        self.mesh_names: tuple[str, ...] = ()
+        #: The series written, ``(kind, static)``: set by :meth:`prepare` or the first write.
+        self.series: list[tuple[str, bool]] = []
+        self._static_written: set[str] = set()
 
-    def file_name(self, kind: str, step: int) -> str:
-        """``<kind>_<step>.vtu`` (kind: ``"particles"`` or ``"contacts"``)."""
-        return f"{kind}_{step:0{self.step_digits}d}.vtu"
+    def file_name(self, kind: str, step: int, static: bool = False) -> str:
+        """``<kind>_<step>.vtu``, or ``<kind>.vtu`` for a static series (one file for all)."""
+        return f"{kind}.vtu" if static else f"{kind}_{step:0{self.step_digits}d}.vtu"
+
+    def prepare(self, sim: Simulation) -> list[tuple[str, bool]]:
+        """The series this writer writes for ``sim``: ``(kind, static)`` pairs.
+
+        ``particles`` (and ``contacts``) every frame; ``mesh_<name>`` per mesh,
+        static (one file, ``mesh_<name>.vtu``, listed at every time of its
+        ``.pvd``) when the mesh does not move.
+        """
+        self.series = [("particles", False)] + ([("contacts", False)] if self.contacts else [])
+        self.series += [(f"mesh_{name}", mesh.motion is None)
+                        for mesh, name in zip(sim.meshes, sim.mesh_names)]
+        return self.series
+
+    def frame_files(self, step: int) -> list[str]:
+        """Names of the files the index lists for the frame at ``step``."""
+        return [self.file_name(kind, step, static) for kind, static in self.series]
 
     def __call__(self, sim: Simulation) -> list[Path]:
         """Write the current state of ``sim``; returns the files written."""
@@ -167,21 +186,28 @@ class VTKWriter:
         if self.contacts:
             written.append(self.directory / self.file_name("contacts", step))
             _atomic_write_mesh(written[1], contact_mesh(sim, forces))
-        self.mesh_names = sim.mesh_names
-        for k, name in enumerate(self.mesh_names):
-            written.append(self.directory / self.file_name(f"mesh_{name}", step))
-            _atomic_write_mesh(written[-1], triangle_mesh(sim, k))
+        self.prepare(sim)
+        meshes = [series for series in self.series if series[0].startswith("mesh_")]
+        for k, (kind, static) in enumerate(meshes):
+            path = self.directory / self.file_name(kind, step, static)
+            if static and kind in self._static_written and path.is_file():
+                continue  # a mesh that does not move is written once
+            _atomic_write_mesh(path, triangle_mesh(sim, k))
+            written.append(path)
+            if static:
+                self._static_written.add(kind)
         self.entries = [e for e in self.entries if e[1] < step] + [(sim.time, step)]
         self.write_indices()
         return written
 
     def write_indices(self) -> None:
-        """Rewrite ``particles.pvd`` (and ``contacts.pvd``) from :attr:`entries`."""
-        kinds = ["particles"] + (["contacts"] if self.contacts else []) + \
-            [f"mesh_{name}" for name in self.mesh_names]
-        for kind in kinds:
+        """Rewrite ``particles.pvd`` (and ``contacts.pvd``, ``mesh_<name>.pvd``) from
+        :attr:`entries`."""
+        for kind, static in self.series or [("particles", False)] + \
+                ([("contacts", False)] if self.contacts else []):
             write_pvd(self.directory / f"{kind}.pvd",
-                      [(time, self.file_name(kind, step)) for time, step in self.entries])
+                      [(time, self.file_name(kind, step, static))
+                       for time, step in self.entries])
 
     def __repr__(self) -> str:
         return f"VTKWriter({str(self.directory)!r}, contacts={self.contacts})"
