@@ -469,3 +469,14 @@ def test_cluster_worker_with_two_threads_runs_cases_one_at_a_time(cluster):
     as_text = [{k: str(v) for k, v in row.items()} for row in remote]
     assert _comparable(as_text) == _comparable([{k: str(v) for k, v in row.items()}
                                                 for row in local])
+
+
+@pytest.mark.parametrize("field, value", [("large_fraction", "0.5"), ("large_fraction", True),
+                                          ("skin", "0.1"), ("n", 10.0), ("seed", -1)])
+def test_options_of_the_wrong_type_are_value_errors_naming_the_option(field, value):
+    from dataclasses import replace
+
+    from grainsim.study.cases import SweepOptions, validate_options
+    label = field.replace("_", " ")
+    with pytest.raises(ValueError, match=label):
+        validate_options(replace(SweepOptions(), **{field: value}))

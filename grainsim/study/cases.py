@@ -182,9 +182,19 @@ def grid_variants(options: SweepOptions) -> list[GridVariant]:
     return variants
 
 
+# Python numbers only: the options go to sweep.json as they are.
+def _is_integer(value: object) -> bool:
+    """A Python integer, not a boolean."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: object) -> bool:
+    """A Python int or float, not a boolean or a string."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _positive(name: str, value: float) -> None:
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
-                                       and value > 0):
+    if not (_is_real(value) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
@@ -209,7 +219,7 @@ def validate_options(options: SweepOptions) -> None:
                          f"every rmax {list(options.rmax)}")
     for name in ("n", "steps", "repeats"):
         value = getattr(options, name)
-        if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+        if not (_is_integer(value) and value >= 1):
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if options.n < 2:
         raise ValueError(f"n must be at least 2, got {options.n}")
@@ -219,7 +229,7 @@ def validate_options(options: SweepOptions) -> None:
         if distribution not in DISTRIBUTIONS:
             raise ValueError(f"unknown distribution {distribution!r}; choose from "
                              f"{', '.join(DISTRIBUTIONS)}")
-    if isinstance(options.large_fraction, bool) or not 0 < options.large_fraction <= 1:
+    if not (_is_real(options.large_fraction) and 0 < options.large_fraction <= 1):
         raise ValueError(f"large fraction must lie in (0, 1], got {options.large_fraction!r}")
     if options.scene not in SCENES:
         raise ValueError(f"unknown scene {options.scene!r}; choose from {', '.join(SCENES)}")
@@ -246,13 +256,9 @@ def validate_options(options: SweepOptions) -> None:
                                  f"the smallest diameter, got {rule!r}") from None
     if len(set(options.cell_sizes)) != len(options.cell_sizes):
         raise ValueError(f"overlap cell sizes repeat: {list(options.cell_sizes)}")
-    if isinstance(options.skin, bool) or not (isinstance(options.skin, (int, float))
-                                              and math.isfinite(options.skin)
-                                              and options.skin >= 0):
+    if not (_is_real(options.skin) and math.isfinite(options.skin) and options.skin >= 0):
         raise ValueError(f"skin must be >= 0 (a fraction of rmax), got {options.skin!r}")
-    if options.solid_fraction is not None and (
-            isinstance(options.solid_fraction, bool)
-            or not isinstance(options.solid_fraction, (int, float))):
+    if options.solid_fraction is not None and not _is_real(options.solid_fraction):
         raise ValueError(f"solid fraction must be a number, got {options.solid_fraction!r}")
     phi = options.resolved_solid_fraction()
     _positive("solid fraction", phi)
@@ -261,10 +267,9 @@ def validate_options(options: SweepOptions) -> None:
     if options.scene == "settle" and phi > 0.3:
         raise ValueError(f"solid fraction {phi} is too high for the settle scene's random "
                          f"placement without overlap; use at most 0.3")
-    if isinstance(options.threads, bool) or not (isinstance(options.threads, int)
-                                                 and options.threads >= 0):
+    if not (_is_integer(options.threads) and options.threads >= 0):
         raise ValueError(f"threads must be an integer >= 0 (0: all), got {options.threads!r}")
-    if isinstance(options.seed, bool) or not isinstance(options.seed, int) or options.seed < 0:
+    if not (_is_integer(options.seed) and options.seed >= 0):
         raise ValueError(f"seed must be an integer >= 0, got {options.seed!r}")
 
 
