@@ -200,6 +200,44 @@ def _search(sorted_xyzr, sorted_keys, order, cell_start, dense, origin, cell_siz
         candidates[c] = tested
 
 
+def center_layout(box: np.ndarray, largest_radius: float, margin: float,
+                  cell_size: float | None, n: int) -> GridLayout:
+    """The 1-Particle:1-Cell grid's layout over the centres' bounding box.
+
+    Shared by :class:`CenterGrid` and the CUDA search (:mod:`grainsim.gpu`), so
+    both cut space identically.
+
+    Parameters
+    ----------
+    box : ndarray, shape (2, 3)
+        Smallest and largest centre coordinate per axis (length units).
+    largest_radius : float
+        ``max(radii)`` (length units); unused when ``n == 0``.
+    margin : float
+        Validated margin.
+    cell_size : float or None
+        Validated cell size; default ``2 * max(radii) + margin``.
+    n : int
+        Number of particles.
+
+    Raises
+    ------
+    ValueError
+        If ``cell_size`` is below the largest contact distance.
+    """
+    minimum = 2.0 * largest_radius + margin if n else 1.0
+    if cell_size is None:
+        cell_size = minimum
+    elif cell_size < minimum:
+        raise ValueError(
+            f"cell_size={cell_size!r} is smaller than the largest contact distance "
+            f"2 * max(radii) + margin = {minimum!r}: the 1-Particle:1-Cell grid only "
+            f"searches the 27 cells around a particle, which finds every contact only "
+            f"when cells are at least that large (use grid='overlap' for smaller cells)"
+        )
+    return make_layout(box[0], box[1], cell_size, inflate=True)
+
+
 class CenterGrid(CellGrid):
     """1-Particle:1-Cell uniform grid: each particle stored in its centre's cell.
 
@@ -244,19 +282,9 @@ class CenterGrid(CellGrid):
         n = positions.shape[0]
         self.n = n
         self.margin = margin
-        minimum = 2.0 * float(radii.max()) + margin if n else 1.0
-        if cell_size is None:
-            cell_size = minimum
-        elif cell_size < minimum:
-            raise ValueError(
-                f"cell_size={cell_size!r} is smaller than the largest contact distance "
-                f"2 * max(radii) + margin = {minimum!r}: the 1-Particle:1-Cell grid only "
-                f"searches the 27 cells around a particle, which finds every contact only "
-                f"when cells are at least that large (use grid='overlap' for smaller cells)"
-            )
         box = bounding_box(positions) if n else np.zeros((2, 3))
-        lower, upper = box[0], box[1]
-        self.layout: GridLayout = make_layout(lower, upper, cell_size, inflate=True)
+        largest = float(radii.max()) if n else 0.0
+        self.layout: GridLayout = center_layout(box, largest, margin, cell_size, n)
         nx, ny, nz = self.layout.shape
         self.dense = use_dense_cells(self.layout.cells, n)
         keys = np.empty(n, dtype=np.int64)

@@ -33,6 +33,7 @@ pair is ever decided by the grid alone.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,9 +147,11 @@ def cell_coordinate(x, origin, cell_size, cells):
     """Cell index of coordinate ``x`` along one axis, clipped to ``[0, cells)``.
 
     The one formula used both to sort particles into cells and to find their
-    cell again during the search, so both always agree to the bit.
+    cell again during the search, so both always agree to the bit, on the CPU
+    and in the CUDA kernels (``math.floor``: NumPy ufuncs do not compile for
+    CUDA; for these finite, bounded values it is the same integer).
     """
-    return min(max(int(np.floor((x - origin) / cell_size)), 0), cells - 1)
+    return min(max(math.floor((x - origin) / cell_size), 0), cells - 1)
 
 
 @njit(cache=True, inline="always")

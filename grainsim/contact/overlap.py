@@ -215,6 +215,22 @@ def best_cell_size(values: np.ndarray, counts: np.ndarray, extent: np.ndarray,
     return best_size
 
 
+@njit(cache=True, inline="always")
+def box_cells(x, a, cell_size, slack, upper):
+    """Cell range ``(lo, hi)`` along one axis of a box of half width ``a`` at ``x``.
+
+    ``x`` is measured from the grid's origin; the range is widened by ``slack``
+    cells (see :mod:`~grainsim.contact.layout`) and clamped to ``[0, upper]``.
+    The one formula of the CPU grid and the CUDA one (``math``, not NumPy, so
+    it compiles for both).
+    """
+    lo = math.floor((x - a) / cell_size - slack)
+    hi = math.floor((x + a) / cell_size + slack)
+    lo = min(max(lo, 0), upper)
+    hi = min(max(hi, lo), upper)
+    return lo, hi
+
+
 @njit(cache=True, parallel=True)
 def _count(positions, half_widths, origin, cell_size, slack, nx, ny, nz, ranges, counts):
     """Counting pass: cell range of every box and the number of cells it overlaps."""
@@ -223,11 +239,8 @@ def _count(positions, half_widths, origin, cell_size, slack, nx, ny, nz, ranges,
         a = half_widths[i]
         total = 1
         for axis in range(3):
-            x = positions[i, axis] - origin[axis]
-            lo = int(np.floor((x - a) / cell_size - slack))
-            hi = int(np.floor((x + a) / cell_size + slack))
-            lo = min(max(lo, 0), upper[axis])
-            hi = min(max(hi, lo), upper[axis])
+            lo, hi = box_cells(positions[i, axis] - origin[axis], a, cell_size, slack,
+                               upper[axis])
             ranges[i, axis] = lo
             ranges[i, 3 + axis] = hi
             total *= hi - lo + 1
@@ -352,6 +365,39 @@ def _search(entry_xyzr, entry_lower, entry_particle, cell_keys, cell_offsets, nx
         encounters[c] = met
 
 
+def overlap_layout(box: np.ndarray, half_widths: np.ndarray,
+                   cell_size: float | None) -> tuple[GridLayout, str]:
+    """The 1-Particle:N-Cells grid's layout, and where its cell size came from.
+
+    Shared by :class:`OverlapGrid` and the CUDA search (:mod:`grainsim.gpu`).
+
+    Parameters
+    ----------
+    box : ndarray, shape (2, 3)
+        Smallest and largest centre coordinate per axis (length units).
+    half_widths : ndarray, shape (N,)
+        Box half widths ``r + margin / 2`` (length units).
+    cell_size : float or None
+        Validated cell size; default from the cost model
+        (:func:`default_cell_size`).
+
+    Returns
+    -------
+    layout : GridLayout
+    source : {"given", "cost model"}
+    """
+    n = half_widths.shape[0]
+    # Boxes of the widest half width around the centres' bounding box cover
+    # every box.
+    widest = float(half_widths.max()) if n else 0.0
+    lower, upper = box[0] - widest, box[1] + widest
+    source = "given"
+    if cell_size is None:
+        cell_size = default_cell_size(half_widths, upper - lower) if n else 1.0
+        source = "cost model"
+    return make_layout(lower, upper, cell_size, inflate=False), source
+
+
 class OverlapGrid(CellGrid):
     """1-Particle:N-Cells uniform grid: each particle stored in every cell it overlaps.
 
@@ -391,16 +437,8 @@ class OverlapGrid(CellGrid):
         self.n = n
         self.margin = margin
         half_widths = radii + 0.5 * margin
-        # Boxes of the widest half width around the centres' bounding box cover
-        # every box.
         box = bounding_box(positions) if n else np.zeros((2, 3))
-        widest = float(half_widths.max()) if n else 0.0
-        lower, upper = box[0] - widest, box[1] + widest
-        self.cell_size_source = "given"
-        if cell_size is None:
-            cell_size = default_cell_size(half_widths, upper - lower) if n else 1.0
-            self.cell_size_source = "cost model"
-        self.layout: GridLayout = make_layout(lower, upper, cell_size, inflate=False)
+        self.layout, self.cell_size_source = overlap_layout(box, half_widths, cell_size)
         nx, ny, nz = self.layout.shape
         self.ranges = np.empty((n, 6), dtype=np.int64)
         counts = np.empty(n, dtype=np.int64)

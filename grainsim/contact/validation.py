@@ -74,25 +74,48 @@ def validate_particles(positions: Any, radii: Any) -> tuple[np.ndarray, np.ndarr
         return pos, rad
 
     bad = _first_bad_values(pos, rad, MAX_MAGNITUDE, MIN_RADIUS)
+    raise_bad_values(bad, n, lambda i: pos[i].tolist(), lambda i: float(rad[i]))
+    return pos, rad
+
+
+#: The rules checked per particle, in the order of :func:`raise_bad_values`'s ``bad``.
+PARTICLE_RULES = ("non-finite position", "position too far", "NaN radius",
+                  "non-positive radius", "infinite radius", "radius out of range")
+
+
+def raise_bad_values(bad: Any, n: int, position: Any, radius: Any) -> None:
+    """Raise the ``ValueError`` for the first rule of :data:`PARTICLE_RULES` broken.
+
+    Parameters
+    ----------
+    bad : sequence of int, length 6
+        First index breaking each rule, or ``n`` where none does (what
+        :func:`_first_bad_values` and the CUDA check of device arrays compute).
+    n : int
+        Number of particles.
+    position, radius : callable
+        ``position(i)`` the coordinates of particle ``i`` as a list,
+        ``radius(i)`` its radius as a float (read from wherever the arrays live).
+    """
+    bad = [int(b) for b in bad]
     if bad[0] < n:
-        raise ValueError(f"positions[{bad[0]}] is not finite: {pos[bad[0]].tolist()}")
+        raise ValueError(f"positions[{bad[0]}] is not finite: {position(bad[0])}")
     if bad[1] < n:
         raise ValueError(
-            f"positions[{bad[1]}] = {pos[bad[1]].tolist()} is beyond the supported range "
+            f"positions[{bad[1]}] = {position(bad[1])} is beyond the supported range "
             f"|x| <= {MAX_MAGNITUDE:g}"
         )
     if bad[2] < n:
         raise ValueError(f"radii[{bad[2]}] is NaN")
     if bad[3] < n:
-        raise ValueError(f"radii[{bad[3]}] = {float(rad[bad[3]])!r} must be positive")
+        raise ValueError(f"radii[{bad[3]}] = {radius(bad[3])!r} must be positive")
     if bad[4] < n:
-        raise ValueError(f"radii[{bad[4]}] = {float(rad[bad[4]])!r} is not finite")
+        raise ValueError(f"radii[{bad[4]}] = {radius(bad[4])!r} is not finite")
     if bad[5] < n:
         raise ValueError(
-            f"radii[{bad[5]}] = {float(rad[bad[5]])!r} is outside the supported range "
+            f"radii[{bad[5]}] = {radius(bad[5])!r} is outside the supported range "
             f"[{MIN_RADIUS:g}, {MAX_MAGNITUDE:g}]"
         )
-    return pos, rad
 
 
 @njit(cache=True, parallel=True)
