@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .auto import AutoGrid
 from .brute import BruteForce
@@ -12,6 +12,9 @@ from .hierarchical import HierarchicalGrid
 from .overlap import OverlapGrid
 from .pairs import Contacts
 from .periodic import PeriodicGrid, validate_periodic
+
+if TYPE_CHECKING:
+    from ..gpu.rows import DeviceContacts
 
 #: Grid names accepted by :func:`find_contacts`, with the class that implements each.
 #: All are :class:`~grainsim.contact.grid.Grid` subclasses, built the same way.
@@ -50,9 +53,14 @@ def build_grid(positions: Any, radii: Any, *, grid: str = "center",
     return cls(positions, radii, cell_size=cell_size, margin=margin)
 
 
+#: Devices :func:`find_contacts` runs on.
+DEVICES = ("cpu", "cuda")
+
+
 def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
                   cell_size: float | None = None, margin: float = 0.0, box: Any = None,
-                  periodic: Any = None) -> Contacts:
+                  periodic: Any = None, device: str = "cpu",
+                  keep_on_device: bool = False) -> Contacts | DeviceContacts:
     """Find every pair of spheres closer than the sum of their radii plus a margin.
 
     A pair ``(i, j)`` is in contact when ``|x_i - x_j| < r_i + r_j + margin``
@@ -88,6 +96,16 @@ def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
         Positions must lie in ``[lo, hi]`` along periodic axes (use
         :func:`~grainsim.contact.periodic.wrap_positions`), and each periodic
         axis must be at least ``2 * (2 * max(radii) + margin)`` long.
+    device : {"cpu", "cuda"}
+        Where the search runs.  ``"cuda"``: on an NVIDIA GPU
+        (:mod:`grainsim.gpu.search`), for ``grid="center"`` and
+        ``grid="overlap"`` without periodic axes; the same result, bit for
+        bit.  ``positions`` and ``radii`` may then be device arrays
+        (``__cuda_array_interface__``, float64, C-contiguous), used without a
+        copy.
+    keep_on_device : bool
+        With ``device="cuda"``, return :class:`~grainsim.gpu.DeviceContacts`
+        (arrays left in GPU memory; ``.to_host()`` gives the ``Contacts``).
 
     Returns
     -------
@@ -102,8 +120,13 @@ def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
     ValueError
         On bad input (shapes, NaN or infinite values, non-positive radii, bad
         cell size or margin, unknown grid, a periodic axis too short, a
-        position outside the periodic box), naming the problem and the first
-        offending index, before any work is done.
+        position outside the periodic box, an unknown device), naming the
+        problem and the first offending index, before any work is done.
+    NotImplementedError
+        With ``device="cuda"``, for another grid or periodic axes.
+    grainsim.gpu.CudaUnavailableError
+        With ``device="cuda"`` on a machine without numba-cuda, a CUDA driver
+        or a GPU (the message names which).
 
     Examples
     --------
@@ -120,5 +143,16 @@ def find_contacts(positions: Any, radii: Any, *, grid: str = "center",
     >>> c.pairs.tolist(), c.shifts.tolist(), c.distances.tolist()
     ([[0, 1]], [[-1, 0, 0]], [1.0])
     """
+    validate_grid(grid)
+    if device not in DEVICES:
+        raise ValueError(f"unknown device {device!r}; choose one of {list(DEVICES)}")
+    if device == "cuda":
+        from ..gpu.search import find_contacts_cuda
+
+        return find_contacts_cuda(positions, radii, grid=grid, cell_size=cell_size,
+                                  margin=margin, periodic=periodic,
+                                  keep_on_device=bool(keep_on_device))
+    if keep_on_device:
+        raise ValueError("keep_on_device=True needs device='cuda'")
     return build_grid(positions, radii, grid=grid, cell_size=cell_size, margin=margin,
                       box=box, periodic=periodic).contacts()

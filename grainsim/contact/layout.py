@@ -149,9 +149,10 @@ def cell_coordinate(x, origin, cell_size, cells):
     The one formula used both to sort particles into cells and to find their
     cell again during the search, so both always agree to the bit, on the CPU
     and in the CUDA kernels (``math.floor``: NumPy ufuncs do not compile for
-    CUDA; for these finite, bounded values it is the same integer).
+    CUDA, where ``math.floor`` returns a float, hence the ``int``; for these
+    finite, bounded values it is the same integer).
     """
-    return min(max(math.floor((x - origin) / cell_size), 0), cells - 1)
+    return min(max(int(math.floor((x - origin) / cell_size)), 0), cells - 1)
 
 
 @njit(cache=True, inline="always")

@@ -224,8 +224,8 @@ def box_cells(x, a, cell_size, slack, upper):
     The one formula of the CPU grid and the CUDA one (``math``, not NumPy, so
     it compiles for both).
     """
-    lo = math.floor((x - a) / cell_size - slack)
-    hi = math.floor((x + a) / cell_size + slack)
+    lo = int(math.floor((x - a) / cell_size - slack))
+    hi = int(math.floor((x + a) / cell_size + slack))
     lo = min(max(lo, 0), upper)
     hi = min(max(hi, lo), upper)
     return lo, hi
