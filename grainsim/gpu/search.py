@@ -59,11 +59,14 @@ def _check_request(grid: str, periodic: Any) -> None:
 
 def _particles(positions: Any, radii: Any) -> tuple[Any, Any]:
     """Validated device arrays: host input checked then copied, device input checked there."""
-    from .check import validate_device_particles
-
     if is_device_array(positions) or is_device_array(radii):
+        from .check import validate_device_particles
+
+        require_cuda()
         return validate_device_particles(as_device(positions), as_device(radii))
+    # Host input is checked before the GPU is even looked for.
     pos, rad = validate_particles(positions, radii)
+    require_cuda()
     return as_device(pos), as_device(rad)
 
 
@@ -96,7 +99,6 @@ def find_contacts_cuda(positions: Any, radii: Any, *, grid: str = "center",
     _check_request(grid, periodic)
     margin = validate_margin(margin)
     cell_size = validate_cell_size(cell_size)
-    require_cuda()
     t0 = time.perf_counter()
     pos, rad = _particles(positions, radii)
     search = _center if grid == "center" else _overlap

@@ -1,0 +1,47 @@
+"""Every registered CUDA kernel compiles to PTX for compute capability 9.0, FMA off.
+
+No GPU or driver is needed (see ``grainsim.gpu.kernels.assume_compute_capability``).
+A kernel that would not compile on the device fails here, and so does any
+``fma.rn.f64`` in the PTX, which would break bit equality with the CPU
+(``grainsim.gpu.nofma``).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("numba_cuda", reason="numba-cuda is not installed (pip install .[test])")
+
+from numba import cuda  # noqa: E402
+
+from grainsim.gpu import kernels  # noqa: E402
+
+CC = (9, 0)
+
+
+@pytest.fixture(scope="module")
+def compiled() -> dict[tuple[str, str], str]:
+    return {(name, sig): ptx for name, sig, ptx in kernels.compile_all_ptx(CC)}
+
+
+def test_every_kernel_is_registered_and_compiled(compiled: dict[tuple[str, str], str]) -> None:
+    names = {name for name, _ in compiled}
+    for expected in ("search_center.center_search", "search_overlap.overlap_search",
+                     "check._first_bad"):
+        assert f"grainsim.gpu.{expected}" in names
+    assert len(compiled) == sum(len(s.signatures) for s in kernels.REGISTRY.values())
+    for (name, _), ptx in compiled.items():
+        assert ".entry" in ptx and ".target sm_90" in ptx, name
+
+
+def test_no_fused_multiply_add(compiled: dict[tuple[str, str], str]) -> None:
+    fused = [name for (name, _), ptx in compiled.items() if "fma.rn.f64" in ptx]
+    assert fused == []
+
+
+def test_the_check_would_see_fma() -> None:
+    """Without :func:`~grainsim.gpu.nofma.no_fma` NVVM does fuse: the test above can fail."""
+    spec = kernels.REGISTRY["grainsim.gpu.search_center.center_search"]
+    with kernels.assume_compute_capability(CC):
+        ptx, _ = cuda.compile_ptx(spec.py_func, spec.signatures[0], cc=CC)
+    assert "fma.rn.f64" in ptx

@@ -1,0 +1,81 @@
+"""``find_contacts(device="cuda")`` equals the CPU finders bit for bit (numba-cuda simulator).
+
+The CUDA kernels run in a subprocess under numba-cuda's simulator
+(``NUMBA_ENABLE_CUDASIM=1``, with ``NUMBA_DISABLE_JIT=1`` so that the shared
+``@njit`` helpers run as Python inside the simulated kernels); the cases and
+the runner are in ``tests/gpu_sim_search.py``.  Here, in the compiled
+process, every result is compared with the CPU ``center``, ``overlap`` and
+``brute`` finders: same pairs, same order, same offsets, same distance bits.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import grainsim
+from grainsim.contact.validation import validate_particles
+
+pytest.importorskip("numba_cuda", reason="numba-cuda is not installed (pip install .[test])")
+
+sys.path.insert(0, str(Path(__file__).parent))
+import gpu_sim_search  # noqa: E402
+
+CASES = gpu_sim_search.cases()
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Folder of the simulator's results for every case."""
+    folder = tmp_path_factory.mktemp("gpu-sim")
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", NUMBA_DISABLE_JIT="1")
+    root = Path(__file__).resolve().parent.parent
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
+    run = subprocess.run([sys.executable, str(Path(__file__).parent / "gpu_sim_search.py"),
+                          str(folder)], env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return folder
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_simulated_cuda_equals_cpu(simulated: Path, name: str) -> None:
+    x, r, kwargs = CASES[name]
+    got = np.load(simulated / f"{name}.npz")
+    assert got["pairs"].dtype == np.int64 and got["distances"].dtype == np.float64
+    references = {"same grid": grainsim.find_contacts(x, r, **kwargs)}
+    margin = kwargs.get("margin", 0.0)
+    references["brute"] = grainsim.find_contacts(x, r, grid="brute", margin=margin)
+    for label, ref in references.items():
+        assert np.array_equal(got["pairs"], ref.pairs), label
+        assert np.array_equal(got["offsets"], ref.offsets), label
+        # Bits, not values: -0.0 / 0.0 and every last ulp.
+        assert np.array_equal(got["distances"].view(np.int64), ref.distances.view(np.int64)), label
+
+
+def test_cases_are_not_trivial() -> None:
+    """The cases exercise contacts, exact-distance ties, duplicates and the sparse path."""
+    def count(name: str) -> int:
+        x, r, kwargs = CASES[name]
+        return len(grainsim.find_contacts(x, r, **kwargs))
+
+    assert count("uniform-center") > 50
+    assert count("lattice-center-1.0") == 0  # every neighbour exactly at the contact distance
+    assert count("lattice-touch-center-1.0") == 3 * 4 * 25  # ... touching with a margin
+    assert 0.0 in grainsim.find_contacts(*CASES["wide-center"][:2]).distances  # duplicates
+    x, r, kwargs = CASES["sparse-center"]
+    assert not grainsim.build_grid(x, r, **kwargs).dense
+
+
+def test_simulated_device_input_errors_match_cpu(simulated: Path) -> None:
+    """Device arrays are checked on the device with the CPU's rules and messages."""
+    errors = json.loads((simulated / "errors.json").read_text())
+    for name, (x, r) in gpu_sim_search.bad_inputs().items():
+        with pytest.raises(ValueError) as cpu:
+            validate_particles(x, r)
+        assert errors[name] == str(cpu.value), name
