@@ -5,9 +5,10 @@ Spheres ``i`` and ``j`` touch, or are within ``margin`` of touching, when
     (dx * dx + dy * dy) + dz * dz < ((r_i + r_j) + margin) ** 2
 
 evaluated in float64 in exactly this order, with ``d = x_i - x_j``.  The grid
-kernels, the force kernels (:func:`grainsim.physics.contact_models.pair_contact`)
-and the blocked all-pairs reference (:class:`grainsim.contact.brute.BruteForce`,
-which also needs the distances) write the same expression inline;
+kernels, the force kernels (:func:`grainsim.physics.contact_models.pair_contact`),
+the CUDA search kernels (:mod:`grainsim.gpu`) and the blocked all-pairs
+reference (:class:`grainsim.contact.brute.BruteForce`, which also needs the
+distances) write the same expression inline;
 :func:`touching` is its NumPy form for everything else, so a pair is
 "touching" in one sense everywhere.
 """
