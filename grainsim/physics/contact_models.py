@@ -85,13 +85,16 @@ Rolling resistance (any model) is :mod:`grainsim.physics.rolling`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
 from .rolling import ROLL_EPSD2, rolling_torque
 
 __all__ = ["HERTZ", "LINEAR", "HOOKE", "MODELS", "PAIR_COLUMNS", "contact_force",
-           "empty_pair_result", "image_offset", "pair_contact", "pair_forces", "separation",
+           "empty_pair_result", "image_offset", "pair_contact", "pair_forces", "pair_row",
+           "separation",
            "touching_first",
            "pair_elastic_energy"]
 
@@ -146,18 +149,18 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
                             props, row, col, dt, update)
     beta = props[_BETA, row, col]
     if model == HERTZ:
-        sqrtval = np.sqrt(reff * delta)
+        sqrtval = math.sqrt(reff * delta)
         sn = 2.0 * props[_YEFF, row, col] * sqrtval
         st = 8.0 * props[_GEFF, row, col] * sqrtval
         kn = 4.0 / 3.0 * props[_YEFF, row, col] * sqrtval
         kt = st
-        gamman = -2.0 * _SQRT_FIVE_SIXTHS * beta * np.sqrt(sn * meff)
-        gammat = -2.0 * _SQRT_FIVE_SIXTHS * beta * np.sqrt(st * meff)
+        gamman = -2.0 * _SQRT_FIVE_SIXTHS * beta * math.sqrt(sn * meff)
+        gammat = -2.0 * _SQRT_FIVE_SIXTHS * beta * math.sqrt(st * meff)
     else:
         kn = props[_KN, row, col]
         kt = props[_KT, row, col]
-        gamman = -2.0 * beta * np.sqrt(kn * meff)
-        gammat = -2.0 * beta * np.sqrt(kt * meff)
+        gamman = -2.0 * beta * math.sqrt(kn * meff)
+        gammat = -2.0 * beta * math.sqrt(kt * meff)
     fn = kn * delta - gamman * vn
 
     if update:
@@ -168,7 +171,7 @@ def contact_force(model, delta, enx, eny, enz, vn, vtr1, vtr2, vtr3,
         s1 -= rsht * enx
         s2 -= rsht * eny
         s3 -= rsht * enz
-    shrmag = np.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
+    shrmag = math.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
     ft1 = -(kt * s1)
     ft2 = -(kt * s2)
     ft3 = -(kt * s3)
@@ -207,7 +210,7 @@ def _hooke_force(delta, enx, eny, enz, vn, vtr1, vtr2, vtr3, s1, s2, s3, meff, p
         s1 += vtr1 * dt
         s2 += vtr2 * dt
         s3 += vtr3 * dt
-    shrmag = np.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
+    shrmag = math.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
     if update:
         rsht = s1 * enx + s2 * eny + s3 * enz
         s1 -= rsht * enx
@@ -216,7 +219,7 @@ def _hooke_force(delta, enx, eny, enz, vn, vtr1, vtr2, vtr3, s1, s2, s3, meff, p
     ft1 = -(kt * s1 + damp_t * vtr1)
     ft2 = -(kt * s2 + damp_t * vtr2)
     ft3 = -(kt * s3 + damp_t * vtr3)
-    fs = np.sqrt(ft1 * ft1 + ft2 * ft2 + ft3 * ft3)
+    fs = math.sqrt(ft1 * ft1 + ft2 * ft2 + ft3 * ft3)
     limit = props[_MU, row, col] * abs(fn)
     if fs > limit:
         if shrmag != 0.0:
@@ -302,7 +305,7 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     if not (active[i] and active[j] and rsq < radsum * radsum):
         return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0,
                 0.0, 0.0, 0.0)
-    r = np.sqrt(rsq)
+    r = math.sqrt(rsq)
     rinv = 1.0 / r
     enx = dx * rinv
     eny = dy * rinv
@@ -332,9 +335,9 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
     # the other body's mass); two frozen bodies never form a pair.
     mi = masses[i]
     mj = masses[j]
-    if mi == np.inf:
+    if mi == math.inf:
         meff = mj
-    elif mj == np.inf:
+    elif mj == math.inf:
         meff = mi
     else:
         meff = mi * mj / (mi + mj)
@@ -466,48 +469,63 @@ def pair_forces(model, order, first, second, positions, velocities, omegas, radi
     rolling : int
         Rolling model code (:mod:`grainsim.physics.rolling`); 0: none.
     """
-    stored = rolling == ROLL_EPSD2
     for q in prange(order.shape[0]):
-        p = order[q]
-        ox, oy, oz = image_offset(shifts, p, lengths)
-        m1 = 0.0
-        m2 = 0.0
-        m3 = 0.0
-        if stored:
-            m1 = history_in[p, 3]
-            m2 = history_in[p, 4]
-            m3 = history_in[p, 5]
-        (touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio,
-         m1, m2, m3) = pair_contact(
-            model, first[p], second[p], positions, velocities, omegas, radii, masses, types,
-            active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2],
-            ox, oy, oz, rolling, m1, m2, m3)
-        history_out[p, 0] = s1
-        history_out[p, 1] = s2
-        history_out[p, 2] = s3
-        if stored:
-            history_out[p, 3] = m1
-            history_out[p, 4] = m2
-            history_out[p, 5] = m3
-        if not touch:
-            if result[p, PAIR_RATIO] != -1.0:
-                for c in range(PAIR_RATIO):
-                    result[p, c] = -0.0
-                result[p, PAIR_RATIO] = -1.0
-            continue
-        result[p, PAIR_FORCE] = f1
-        result[p, PAIR_FORCE + 1] = f2
-        result[p, PAIR_FORCE + 2] = f3
-        result[p, PAIR_TORQUE_FIRST] = ta1
-        result[p, PAIR_TORQUE_FIRST + 1] = ta2
-        result[p, PAIR_TORQUE_FIRST + 2] = ta3
-        result[p, PAIR_FORCE_SECOND] = -f1
-        result[p, PAIR_FORCE_SECOND + 1] = -f2
-        result[p, PAIR_FORCE_SECOND + 2] = -f3
-        result[p, PAIR_TORQUE_SECOND] = tb1
-        result[p, PAIR_TORQUE_SECOND + 1] = tb2
-        result[p, PAIR_TORQUE_SECOND + 2] = tb3
-        result[p, PAIR_RATIO] = ratio
+        pair_row(order[q], model, first, second, positions, velocities, omegas, radii, masses,
+                 types, active, props, dt, update, history_in, history_out, result, shifts,
+                 lengths, rolling)
+
+
+@njit(cache=True, inline="always")
+def pair_row(p, model, first, second, positions, velocities, omegas, radii, masses, types,
+             active, props, dt, update, history_in, history_out, result, shifts, lengths,
+             rolling):
+    """Pair ``p``'s new history and result row: the body of :func:`pair_forces`.
+
+    One pair, no shared writes: the CPU kernel runs it per pair in a ``prange``
+    and the CUDA kernel (:mod:`grainsim.gpu.step_kernels`) per thread, so both
+    targets compute every row from the same source.  Arguments as
+    :func:`pair_forces`.
+    """
+    stored = rolling == ROLL_EPSD2
+    ox, oy, oz = image_offset(shifts, p, lengths)
+    m1 = 0.0
+    m2 = 0.0
+    m3 = 0.0
+    if stored:
+        m1 = history_in[p, 3]
+        m2 = history_in[p, 4]
+        m3 = history_in[p, 5]
+    (touch, f1, f2, f3, ta1, ta2, ta3, tb1, tb2, tb3, s1, s2, s3, ratio,
+     m1, m2, m3) = pair_contact(
+        model, first[p], second[p], positions, velocities, omegas, radii, masses, types,
+        active, props, dt, update, history_in[p, 0], history_in[p, 1], history_in[p, 2],
+        ox, oy, oz, rolling, m1, m2, m3)
+    history_out[p, 0] = s1
+    history_out[p, 1] = s2
+    history_out[p, 2] = s3
+    if stored:
+        history_out[p, 3] = m1
+        history_out[p, 4] = m2
+        history_out[p, 5] = m3
+    if not touch:
+        if result[p, PAIR_RATIO] != -1.0:
+            for c in range(PAIR_RATIO):
+                result[p, c] = -0.0
+            result[p, PAIR_RATIO] = -1.0
+        return
+    result[p, PAIR_FORCE] = f1
+    result[p, PAIR_FORCE + 1] = f2
+    result[p, PAIR_FORCE + 2] = f3
+    result[p, PAIR_TORQUE_FIRST] = ta1
+    result[p, PAIR_TORQUE_FIRST + 1] = ta2
+    result[p, PAIR_TORQUE_FIRST + 2] = ta3
+    result[p, PAIR_FORCE_SECOND] = -f1
+    result[p, PAIR_FORCE_SECOND + 1] = -f2
+    result[p, PAIR_FORCE_SECOND + 2] = -f3
+    result[p, PAIR_TORQUE_SECOND] = tb1
+    result[p, PAIR_TORQUE_SECOND + 1] = tb2
+    result[p, PAIR_TORQUE_SECOND + 2] = tb3
+    result[p, PAIR_RATIO] = ratio
 
 
 @njit(cache=True)
@@ -521,7 +539,7 @@ def spring_energy(model, delta, reff, props, row, col, s1, s2, s3):
     """
     s2sum = s1 * s1 + s2 * s2 + s3 * s3
     if model == HERTZ:
-        sq = np.sqrt(reff * delta)
+        sq = math.sqrt(reff * delta)
         return (8.0 / 15.0 * props[_YEFF, row, col] * sq * delta * delta
                 + 0.5 * 8.0 * props[_GEFF, row, col] * sq * s2sum)
     return 0.5 * props[_KN, row, col] * delta * delta + 0.5 * props[_KT, row, col] * s2sum
@@ -548,7 +566,7 @@ def pair_elastic_energy(model, first, second, order, positions, radii, types, ac
         rsq = dx * dx + dy * dy + dz * dz
         radsum = radii[i] + radii[j]
         if rsq < radsum * radsum:
-            delta = radsum - np.sqrt(rsq)
+            delta = radsum - math.sqrt(rsq)
             total += spring_energy(model, delta, radii[i] * radii[j] / radsum, props,
                                    types[i], types[j], history[p, 0], history[p, 1],
                                    history[p, 2])

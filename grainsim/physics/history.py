@@ -29,7 +29,8 @@ from numba import njit, prange
 
 from .contact_models import empty_pair_result, touching_first
 
-__all__ = ["PairList", "apply_wraps", "build_pair_list", "carry_history"]
+__all__ = ["PairList", "apply_wraps", "build_pair_list", "carry_history",
+           "carry_history_particle"]
 
 
 @njit(cache=True)
@@ -139,22 +140,33 @@ def carry_history(old_start, old_key_second, old_history, old_index_of_id, new_s
     new_history : (M_new, 3 + H) float64, out
         History of the pairs in both lists; zero for pairs new to the list.
     """
-    n = new_start.shape[0] - 1
+    for i in prange(new_start.shape[0] - 1):
+        carry_history_particle(i, old_start, old_key_second, old_history, old_index_of_id,
+                               new_start, new_key_second, new_ids, new_history)
+
+
+@njit(cache=True, inline="always")
+def carry_history_particle(i, old_start, old_key_second, old_history, old_index_of_id,
+                           new_start, new_key_second, new_ids, new_history):
+    """The history of internal particle ``i``'s run of pairs: the body of :func:`carry_history`.
+
+    Writes only that run's rows: the CPU kernel runs it per particle in a
+    ``prange``, the CUDA kernel (:mod:`grainsim.gpu.step_kernels`) per thread.
+    """
     width = new_history.shape[1]
-    for i in prange(n):
-        old = old_index_of_id[new_ids[i]]
-        a = old_start[old]
-        a_end = old_start[old + 1]
-        for k in range(new_start[i], new_start[i + 1]):
-            key = new_key_second[k]
-            while a < a_end and old_key_second[a] < key:
-                a += 1
-            if a < a_end and old_key_second[a] == key:
-                for c in range(width):
-                    new_history[k, c] = old_history[a, c]
-            else:
-                for c in range(width):
-                    new_history[k, c] = 0.0
+    old = old_index_of_id[new_ids[i]]
+    a = old_start[old]
+    a_end = old_start[old + 1]
+    for k in range(new_start[i], new_start[i + 1]):
+        key = new_key_second[k]
+        while a < a_end and old_key_second[a] < key:
+            a += 1
+        if a < a_end and old_key_second[a] == key:
+            for c in range(width):
+                new_history[k, c] = old_history[a, c]
+        else:
+            for c in range(width):
+                new_history[k, c] = 0.0
 
 
 @dataclass

@@ -24,12 +24,13 @@ skin, the thread count or the internal order of the particles.
 
 from __future__ import annotations
 
-import numpy as np
+import math
+
 from numba import njit, prange
 
 from .contact_models import PAIR_FORCE, PAIR_FORCE_SECOND, PAIR_RATIO
 
-__all__ = ["kick_drift", "gather_kick"]
+__all__ = ["gather_kick", "gather_particle", "kick_drift", "kick_drift_particle"]
 
 
 @njit(cache=True, parallel=True)
@@ -79,44 +80,14 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
     wrapped : int
         Number of particles wrapped across a periodic face in this step.
     """
-    dtf = 0.5 * dt
     moved = 0.0
     left = 0
     wrapped = 0
     for i in prange(positions.shape[0]):
-        for c in range(3):
-            new_images[i, c] = images[i, c]
-        if not active[i]:
-            for c in range(3):
-                new_positions[i, c] = positions[i, c]
-                new_velocities[i, c] = velocities[i, c]
-                new_omegas[i, c] = omegas[i, c]
-            new_active[i] = False
-            continue
-        d2 = 0.0
-        leaves = False
-        wraps = False
-        for c in range(3):
-            v = velocities[i, c] + dtf * forces[i, c] * inv_mass[i]
-            x = positions[i, c] + dt * v
-            new_velocities[i, c] = v
-            new_omegas[i, c] = omegas[i, c] + dtf * torques[i, c] * inv_inertia[i]
-            if (open_faces[c, 0] and x < lo[c]) or (open_faces[c, 1] and x > hi[c]):
-                leaves = True
-            d = x - reference[i, c]
-            if periodic[c]:
-                # Unwrapped displacement since the build (the reference is in the
-                # build's frame), then the wrap itself.
-                k = images[i, c] - reference_images[i, c]
-                if k != 0:
-                    d += k * length[c]
-                if x >= hi[c] or x < lo[c]:
-                    x, shift = wrap_coordinate(x, lo[c], hi[c], length[c])
-                    new_images[i, c] = images[i, c] + shift
-                    wraps = True
-            new_positions[i, c] = x
-            d2 += d * d
-        new_active[i] = not leaves
+        d2, leaves, wraps = kick_drift_particle(
+            i, positions, velocities, omegas, forces, torques, inv_mass, inv_inertia, active,
+            dt, lo, hi, open_faces, reference, new_positions, new_velocities, new_omegas,
+            new_active, periodic, length, images, reference_images, new_images)
         if wraps:
             wrapped += 1
         if leaves:
@@ -127,13 +98,68 @@ def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_ine
 
 
 @njit(cache=True, inline="always")
+def kick_drift_particle(i, positions, velocities, omegas, forces, torques, inv_mass,
+                        inv_inertia, active, dt, lo, hi, open_faces, reference, new_positions,
+                        new_velocities, new_omegas, new_active, periodic, length, images,
+                        reference_images, new_images):
+    """Particle ``i``'s first half kick and drift: the body of :func:`kick_drift`.
+
+    Writes only row ``i`` of the outputs: the CPU kernel runs it per particle
+    in a ``prange``, the CUDA kernel (:mod:`grainsim.gpu.step_kernels`) per
+    thread.  Arguments as :func:`kick_drift`.
+
+    Returns
+    -------
+    d2 : float
+        Squared displacement from ``reference`` (0 for an inactive particle).
+    leaves, wraps : bool
+        Whether it left through an open face, and whether it was wrapped.
+    """
+    dtf = 0.5 * dt
+    for c in range(3):
+        new_images[i, c] = images[i, c]
+    if not active[i]:
+        for c in range(3):
+            new_positions[i, c] = positions[i, c]
+            new_velocities[i, c] = velocities[i, c]
+            new_omegas[i, c] = omegas[i, c]
+        new_active[i] = False
+        return 0.0, False, False
+    d2 = 0.0
+    leaves = False
+    wraps = False
+    for c in range(3):
+        v = velocities[i, c] + dtf * forces[i, c] * inv_mass[i]
+        x = positions[i, c] + dt * v
+        new_velocities[i, c] = v
+        new_omegas[i, c] = omegas[i, c] + dtf * torques[i, c] * inv_inertia[i]
+        if (open_faces[c, 0] and x < lo[c]) or (open_faces[c, 1] and x > hi[c]):
+            leaves = True
+        d = x - reference[i, c]
+        if periodic[c]:
+            # Unwrapped displacement since the build (the reference is in the
+            # build's frame), then the wrap itself.
+            k = images[i, c] - reference_images[i, c]
+            if k != 0:
+                d += k * length[c]
+            if x >= hi[c] or x < lo[c]:
+                x, shift = wrap_coordinate(x, lo[c], hi[c], length[c])
+                new_images[i, c] = images[i, c] + shift
+                wraps = True
+        new_positions[i, c] = x
+        d2 += d * d
+    new_active[i] = not leaves
+    return d2, leaves, wraps
+
+
+@njit(cache=True, inline="always")
 def wrap_coordinate(x, lo, hi, length):
     """``x`` moved by whole box lengths into ``[lo, hi)``, and the lengths taken off.
 
     One subtraction or addition of ``length`` in the usual case of a step
     across a face; the same result as :func:`grainsim.contact.periodic.wrap_positions`.
     """
-    k = np.floor((x - lo) / length)
+    k = float(math.floor((x - lo) / length))
     y = x - k * length
     if y >= hi:
         k += 1.0
@@ -141,8 +167,8 @@ def wrap_coordinate(x, lo, hi, length):
     if y < lo:
         k -= 1.0
         y += length
-    y = min(max(y, lo), np.nextafter(hi, lo))
-    return y, np.int64(k)
+    y = min(max(y, lo), math.nextafter(hi, lo))
+    return y, int(k)
 
 
 @njit(cache=True, parallel=True)
@@ -200,98 +226,121 @@ def gather_kick(neighbor_start, neighbor_entry, pair_result, positions, velociti
         beyond ``max_overlap``; ``N`` if none.
     """
     n = positions.shape[0]
-    dtf = 0.5 * dt
     bad = n
     for i in prange(n):
-        if not active[i]:
-            for c in range(3):
-                forces[i, c] = 0.0
-                torques[i, c] = 0.0
-            if kick:
-                for c in range(3):
-                    new_velocities[i, c] = velocities[i, c]
-                    new_omegas[i, c] = omegas[i, c]
-            continue
-        f1 = 0.0
-        f2 = 0.0
-        f3 = 0.0
-        t1 = 0.0
-        t2 = 0.0
-        t3 = 0.0
-        worst = -1.0
-        # ---- pairs, in increasing partner stable id ----
-        for k in range(neighbor_start[i], neighbor_start[i + 1]):
-            e = neighbor_entry[k]
-            p = e if e >= 0 else ~e
-            # The first body's force and torque, or the second body's: six
-            # consecutive columns.  A pair that does not touch holds -0.0 there,
-            # which adds nothing (not even to the sign of a zero): no branch on
-            # whether it touches.
-            o = PAIR_FORCE if e >= 0 else PAIR_FORCE_SECOND
-            row = pair_result[p]
-            f1 += row[o]
-            f2 += row[o + 1]
-            f3 += row[o + 2]
-            t1 += row[o + 3]
-            t2 += row[o + 4]
-            t3 += row[o + 5]
-            worst = max(worst, row[PAIR_RATIO])
-        # ---- the walls' total (wall_forces_sparse), then gravity ----
-        wf1 = 0.0
-        wf2 = 0.0
-        wf3 = 0.0
-        wt1 = 0.0
-        wt2 = 0.0
-        wt3 = 0.0
-        if wall_flag[i]:
-            wf1 = wall_force[i, 0]
-            wf2 = wall_force[i, 1]
-            wf3 = wall_force[i, 2]
-            wt1 = wall_torque[i, 0]
-            wt2 = wall_torque[i, 1]
-            wt3 = wall_torque[i, 2]
-            worst = max(worst, wall_overlap[i])
-        f1 += wf1
-        f2 += wf2
-        f3 += wf3
-        t1 += wt1
-        t2 += wt2
-        t3 += wt3
-        m = masses[i]
-        f1 += m * gravity[0]
-        f2 += m * gravity[1]
-        f3 += m * gravity[2]
-        forces[i, 0] = f1
-        forces[i, 1] = f2
-        forces[i, 2] = f3
-        torques[i, 0] = t1
-        torques[i, 1] = t2
-        torques[i, 2] = t3
-        v1 = velocities[i, 0]
-        v2 = velocities[i, 1]
-        v3 = velocities[i, 2]
-        w1 = omegas[i, 0]
-        w2 = omegas[i, 1]
-        w3 = omegas[i, 2]
-        if kick:
-            im = dtf * inv_mass[i]
-            ii = dtf * inv_inertia[i]
-            v1 += im * f1
-            v2 += im * f2
-            v3 += im * f3
-            w1 += ii * t1
-            w2 += ii * t2
-            w3 += ii * t3
-            new_velocities[i, 0] = v1
-            new_velocities[i, 1] = v2
-            new_velocities[i, 2] = v3
-            new_omegas[i, 0] = w1
-            new_omegas[i, 1] = w2
-            new_omegas[i, 2] = w3
-        finite = (np.isfinite(positions[i, 0]) and np.isfinite(positions[i, 1])
-                  and np.isfinite(positions[i, 2]) and np.isfinite(v1) and np.isfinite(v2)
-                  and np.isfinite(v3) and np.isfinite(w1) and np.isfinite(w2)
-                  and np.isfinite(w3))
-        if not finite or worst > max_overlap:
+        if gather_particle(i, neighbor_start, neighbor_entry, pair_result, positions,
+                           velocities, omegas, masses, inv_mass, inv_inertia, active,
+                           wall_flag, wall_force, wall_torque, wall_overlap, gravity, dt, kick,
+                           max_overlap, forces, torques, new_velocities, new_omegas):
             bad = min(bad, ids[i])
     return bad
+
+
+@njit(cache=True, inline="always")
+def gather_particle(i, neighbor_start, neighbor_entry, pair_result, positions, velocities,
+                    omegas, masses, inv_mass, inv_inertia, active, wall_flag, wall_force,
+                    wall_torque, wall_overlap, gravity, dt, kick, max_overlap, forces, torques,
+                    new_velocities, new_omegas):
+    """Particle ``i``'s sum and second half kick: the body of :func:`gather_kick`.
+
+    Writes only row ``i`` of the outputs: the CPU kernel runs it per particle
+    in a ``prange``, the CUDA kernel (:mod:`grainsim.gpu.step_kernels`) per
+    thread.  Arguments as :func:`gather_kick` (without ``ids``).
+
+    Returns
+    -------
+    bad : bool
+        Whether the particle has a non-finite state or an overlap beyond
+        ``max_overlap``.
+    """
+    dtf = 0.5 * dt
+    if not active[i]:
+        for c in range(3):
+            forces[i, c] = 0.0
+            torques[i, c] = 0.0
+        if kick:
+            for c in range(3):
+                new_velocities[i, c] = velocities[i, c]
+                new_omegas[i, c] = omegas[i, c]
+        return False
+    f1 = 0.0
+    f2 = 0.0
+    f3 = 0.0
+    t1 = 0.0
+    t2 = 0.0
+    t3 = 0.0
+    worst = -1.0
+    # ---- pairs, in increasing partner stable id ----
+    for k in range(neighbor_start[i], neighbor_start[i + 1]):
+        e = neighbor_entry[k]
+        p = e if e >= 0 else ~e
+        # The first body's force and torque, or the second body's: six
+        # consecutive columns.  A pair that does not touch holds -0.0 there,
+        # which adds nothing (not even to the sign of a zero): no branch on
+        # whether it touches.
+        o = PAIR_FORCE if e >= 0 else PAIR_FORCE_SECOND
+        row = pair_result[p]
+        f1 += row[o]
+        f2 += row[o + 1]
+        f3 += row[o + 2]
+        t1 += row[o + 3]
+        t2 += row[o + 4]
+        t3 += row[o + 5]
+        worst = max(worst, row[PAIR_RATIO])
+    # ---- the walls' total (wall_forces_sparse), then gravity ----
+    wf1 = 0.0
+    wf2 = 0.0
+    wf3 = 0.0
+    wt1 = 0.0
+    wt2 = 0.0
+    wt3 = 0.0
+    if wall_flag[i]:
+        wf1 = wall_force[i, 0]
+        wf2 = wall_force[i, 1]
+        wf3 = wall_force[i, 2]
+        wt1 = wall_torque[i, 0]
+        wt2 = wall_torque[i, 1]
+        wt3 = wall_torque[i, 2]
+        worst = max(worst, wall_overlap[i])
+    f1 += wf1
+    f2 += wf2
+    f3 += wf3
+    t1 += wt1
+    t2 += wt2
+    t3 += wt3
+    m = masses[i]
+    f1 += m * gravity[0]
+    f2 += m * gravity[1]
+    f3 += m * gravity[2]
+    forces[i, 0] = f1
+    forces[i, 1] = f2
+    forces[i, 2] = f3
+    torques[i, 0] = t1
+    torques[i, 1] = t2
+    torques[i, 2] = t3
+    v1 = velocities[i, 0]
+    v2 = velocities[i, 1]
+    v3 = velocities[i, 2]
+    w1 = omegas[i, 0]
+    w2 = omegas[i, 1]
+    w3 = omegas[i, 2]
+    if kick:
+        im = dtf * inv_mass[i]
+        ii = dtf * inv_inertia[i]
+        v1 += im * f1
+        v2 += im * f2
+        v3 += im * f3
+        w1 += ii * t1
+        w2 += ii * t2
+        w3 += ii * t3
+        new_velocities[i, 0] = v1
+        new_velocities[i, 1] = v2
+        new_velocities[i, 2] = v3
+        new_omegas[i, 0] = w1
+        new_omegas[i, 1] = w2
+        new_omegas[i, 2] = w3
+    finite = (math.isfinite(positions[i, 0]) and math.isfinite(positions[i, 1])
+              and math.isfinite(positions[i, 2]) and math.isfinite(v1)
+              and math.isfinite(v2) and math.isfinite(v3) and math.isfinite(w1)
+              and math.isfinite(w2) and math.isfinite(w3))
+    return not finite or worst > max_overlap

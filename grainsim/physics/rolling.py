@@ -47,6 +47,8 @@ rolling resistance.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -135,7 +137,7 @@ def rolling_torque(rolling, wr1, wr2, wr3, enx, eny, enz, fn, kn, kt, delta, ref
         t1 = m1 + wt1 * step
         t2 = m2 + wt2 * step
         t3 = m3 + wt3 * step
-        mag = np.sqrt(t1 * t1 + t2 * t2 + t3 * t3)
+        mag = math.sqrt(t1 * t1 + t2 * t2 + t3 * t3)
         cap = abs(fn) * reff * mur
         if mag > cap:
             factor = cap / mag
@@ -146,7 +148,7 @@ def rolling_torque(rolling, wr1, wr2, wr3, enx, eny, enz, fn, kn, kt, delta, ref
             return t1, t2, t3, t1, t2, t3
         return t1, t2, t3, m1, m2, m3
     if rolling == ROLL_CDT:
-        wmag = np.sqrt(wr1 * wr1 + wr2 * wr2 + wr3 * wr3)
+        wmag = math.sqrt(wr1 * wr1 + wr2 * wr2 + wr3 * wr3)
         if wmag > 0.0:
             scale = mur * kn * delta * reff / wmag
             t1 = wr1 * scale

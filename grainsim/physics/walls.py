@@ -34,7 +34,7 @@ from ..contact.periodic import AXES, box_lengths, validate_periodic
 from .contact_models import _MUR, HOOKE, contact_force, spring_energy
 from .rolling import ROLL_EPSD2, rolling_torque
 
-__all__ = ["FACES", "Box", "wall_contact", "wall_forces_sparse",
+__all__ = ["FACES", "Box", "wall_contact", "wall_forces_sparse", "walls_of_particle",
            "wall_elastic_energy"]
 
 #: Face names, in the fixed order walls are summed in: (axis, side) with side 0 = lower.
@@ -275,68 +275,83 @@ def wall_forces_sparse(model, positions, velocities, omegas, radii, masses, type
     rolling : int
         Rolling model code (:mod:`grainsim.physics.rolling`); 0: none.
     """
+    for i in prange(positions.shape[0]):
+        walls_of_particle(i, model, positions, velocities, omegas, radii, masses, types,
+                          active, lo, hi, wall_axis, wall_upper, props, dt, update, flag_in,
+                          history_in, flag_out, history_out, force, torque, overlap_ratio,
+                          rolling)
+
+
+@njit(cache=True, inline="always")
+def walls_of_particle(i, model, positions, velocities, omegas, radii, masses, types, active,
+                      lo, hi, wall_axis, wall_upper, props, dt, update, flag_in, history_in,
+                      flag_out, history_out, force, torque, overlap_ratio, rolling):
+    """Particle ``i``'s walls: the body of :func:`wall_forces_sparse`.
+
+    Writes only row ``i`` of the outputs: the CPU kernel runs it per particle
+    in a ``prange``, the CUDA kernel (:mod:`grainsim.gpu.step_kernels`) per
+    thread.  Arguments as :func:`wall_forces_sparse`.
+    """
     stored = rolling == ROLL_EPSD2
-    n = positions.shape[0]
     nwalls = wall_axis.shape[0]
-    for i in prange(n):
-        # Fast path: most particles touch no wall (same test as wall_contact).
-        near = False
-        if active[i]:
-            radius = radii[i]
-            for w in range(nwalls):
-                axis = wall_axis[w]
-                dist, _ = _wall_geometry(positions[i, axis], lo, hi, axis, wall_upper[w])
-                near |= dist <= radius
-        flag_out[i] = near
-        if not near:
-            continue
-        f1 = 0.0
-        f2 = 0.0
-        f3 = 0.0
-        t1 = 0.0
-        t2 = 0.0
-        t3 = 0.0
-        worst = -1.0
-        flagged = flag_in[i]
+    # Fast path: most particles touch no wall (same test as wall_contact).
+    near = False
+    if active[i]:
+        radius = radii[i]
         for w in range(nwalls):
-            h1 = 0.0
-            h2 = 0.0
-            h3 = 0.0
-            m1 = 0.0
-            m2 = 0.0
-            m3 = 0.0
-            if flagged:
-                h1 = history_in[i, w, 0]
-                h2 = history_in[i, w, 1]
-                h3 = history_in[i, w, 2]
-                if stored:
-                    m1 = history_in[i, w, 3]
-                    m2 = history_in[i, w, 4]
-                    m3 = history_in[i, w, 5]
-            touch, g1, g2, g3, u1, u2, u3, s1, s2, s3, ratio, m1, m2, m3 = wall_contact(
-                model, i, w, positions, velocities, omegas, radii, masses, types, active,
-                lo, hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3, rolling,
-                m1, m2, m3)
-            # Every spring of a flagged particle is written (zero if not touching).
-            history_out[i, w, 0] = s1
-            history_out[i, w, 1] = s2
-            history_out[i, w, 2] = s3
+            axis = wall_axis[w]
+            dist, _ = _wall_geometry(positions[i, axis], lo, hi, axis, wall_upper[w])
+            near |= dist <= radius
+    flag_out[i] = near
+    if not near:
+        return
+    f1 = 0.0
+    f2 = 0.0
+    f3 = 0.0
+    t1 = 0.0
+    t2 = 0.0
+    t3 = 0.0
+    worst = -1.0
+    flagged = flag_in[i]
+    for w in range(nwalls):
+        h1 = 0.0
+        h2 = 0.0
+        h3 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        m3 = 0.0
+        if flagged:
+            h1 = history_in[i, w, 0]
+            h2 = history_in[i, w, 1]
+            h3 = history_in[i, w, 2]
             if stored:
-                history_out[i, w, 3] = m1
-                history_out[i, w, 4] = m2
-                history_out[i, w, 5] = m3
-            if touch:
-                f1 += g1
-                f2 += g2
-                f3 += g3
-                t1 += u1
-                t2 += u2
-                t3 += u3
-                worst = max(worst, ratio)
-        force[i, 0] = f1
-        force[i, 1] = f2
-        force[i, 2] = f3
-        torque[i, 0] = t1
-        torque[i, 1] = t2
-        torque[i, 2] = t3
-        overlap_ratio[i] = worst
+                m1 = history_in[i, w, 3]
+                m2 = history_in[i, w, 4]
+                m3 = history_in[i, w, 5]
+        touch, g1, g2, g3, u1, u2, u3, s1, s2, s3, ratio, m1, m2, m3 = wall_contact(
+            model, i, w, positions, velocities, omegas, radii, masses, types, active,
+            lo, hi, wall_axis, wall_upper, props, dt, update, h1, h2, h3, rolling,
+            m1, m2, m3)
+        # Every spring of a flagged particle is written (zero if not touching).
+        history_out[i, w, 0] = s1
+        history_out[i, w, 1] = s2
+        history_out[i, w, 2] = s3
+        if stored:
+            history_out[i, w, 3] = m1
+            history_out[i, w, 4] = m2
+            history_out[i, w, 5] = m3
+        if touch:
+            f1 += g1
+            f2 += g2
+            f3 += g3
+            t1 += u1
+            t2 += u2
+            t3 += u3
+            worst = max(worst, ratio)
+    force[i, 0] = f1
+    force[i, 1] = f2
+    force[i, 2] = f3
+    torque[i, 0] = t1
+    torque[i, 1] = t2
+    torque[i, 2] = t3
+    overlap_ratio[i] = worst

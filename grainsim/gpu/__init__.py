@@ -1,0 +1,1 @@
+"""GPU backend (CUDA through numba-cuda)."""

@@ -1,0 +1,64 @@
+"""Small dense scenes for the CUDA step tests (tests/test_gpu_step.py).
+
+A jittered lattice of spheres a little closer than touching, in a box whose
+walls touch the outer layers, with random velocities and spins: contacts with
+particles and walls from the first step, tangential history building up,
+sliding and sticking, a few Verlet rebuilds (small skin) with reordering, and
+particles thrown through the open top.  Used by the test process (compiled CPU
+reference) and by the simulator subprocess alike, so both start from the same
+bits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import grainsim
+from grainsim.physics import FACES
+
+#: Scene names -> Simulation options.
+CASES = {
+    "hertz": {"model": "hertz"},
+    "hertz_epsd2": {"model": "hertz", "rolling_model": "epsd2", "rolling_friction": 0.2},
+    "linear": {"model": "linear"},
+    "linear_cdt": {"model": "linear", "rolling_model": "cdt", "rolling_friction": 0.2},
+    "hooke": {"model": "hooke"},
+    "hertz_frozen": {"model": "hertz", "frozen": True},
+    "hertz_periodic": {"model": "hertz", "periodic": ("x",)},
+}
+
+
+def make_sim(case: str, n_side: int = 6, seed: int = 1) -> grainsim.Simulation:
+    """The scene ``case`` of :data:`CASES` (``n_side**3`` particles), not yet set up."""
+    opts = dict(CASES[case])
+    rolling_friction = opts.pop("rolling_friction", 0.0)
+    frozen = opts.pop("frozen", False)
+    periodic = opts.pop("periodic", ())
+    rng = np.random.default_rng(seed)
+    r_lo, r_hi, spacing = 0.95e-3, 1.0e-3, 1.96e-3
+    n = n_side ** 3
+    grid = np.stack(np.meshgrid(*[np.arange(n_side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = 0.98e-3 + spacing * grid + rng.uniform(-0.01e-3, 0.01e-3, (n, 3))
+    r = rng.uniform(r_lo, r_hi, n)
+    lo = np.zeros(3)
+    hi = x.max(axis=0) + 0.98e-3
+    hi[2] = x[:, 2].max() + 0.1e-3  # the open top, a little above the top layer
+    if periodic:  # a lattice that repeats across x: one spacing per column
+        hi[0] = n_side * spacing
+    v = rng.normal(0.0, 0.05, (n, 3))
+    w = rng.normal(0.0, 20.0, (n, 3))
+    top = grid[:, 2] == n_side - 1
+    v[top & (grid[:, 0] % 2 == 0), 2] = 2.0  # thrown out through the open top
+    material = grainsim.Material(density=2500.0, youngs_modulus=5e6, poisson_ratio=0.3,
+                                 restitution=0.5, friction=0.5, normal_stiffness=2000.0,
+                                 tangential_stiffness=600.0, normal_damping=3000.0,
+                                 rolling_friction=rolling_friction)
+    walls = tuple(f for f in FACES if f != "z+" and f[0] not in "".join(periodic))
+    frozen_mask = (grid[:, 2] == 0) & (grid[:, 0] == 0) if frozen else None
+    if frozen:
+        v[frozen_mask] = 0.0
+        w[frozen_mask] = 0.0
+    return grainsim.Simulation(x, r, velocities=v, angular_velocities=w, box=(lo, hi),
+                               walls=walls, periodic=periodic, material=material,
+                               frozen=frozen_mask, dt=2e-6, skin=0.02e-3, reorder_every=2,
+                               gravity=(0.0, 0.0, -9.81), **opts)
