@@ -16,21 +16,22 @@ import numpy as np
 import grainsim
 from grainsim.physics import FACES
 
-#: Scene names -> Simulation options.
+#: Scene names -> options: every model, both rolling models, frozen particles, a
+#: periodic axis (particles wrapping across it), walls and the open top each time.
 CASES = {
-    "hertz": {"model": "hertz"},
-    "hertz_epsd2": {"model": "hertz", "rolling_model": "epsd2", "rolling_friction": 0.2},
-    "linear": {"model": "linear"},
-    "linear_cdt": {"model": "linear", "rolling_model": "cdt", "rolling_friction": 0.2},
-    "hooke": {"model": "hooke"},
-    "hertz_frozen": {"model": "hertz", "frozen": True},
-    "hertz_periodic": {"model": "hertz", "periodic": ("x",)},
+    "hertz_epsd2_frozen": {"model": "hertz", "rolling_model": "epsd2",
+                           "rolling_friction": 0.2, "frozen": True},
+    "linear_periodic": {"model": "linear", "periodic": ("x",)},
+    "hooke_cdt": {"model": "hooke", "rolling_model": "cdt", "rolling_friction": 0.2},
 }
 
 
-def make_sim(case: str, n_side: int = 6, seed: int = 1) -> grainsim.Simulation:
-    """The scene ``case`` of :data:`CASES` (``n_side**3`` particles), not yet set up."""
-    opts = dict(CASES[case])
+def make_sim(case: str, n_side: int = 6, seed: int = 1, **overrides) -> grainsim.Simulation:
+    """The scene ``case`` of :data:`CASES` (``n_side**3`` particles), not yet set up.
+
+    ``overrides`` replace :class:`~grainsim.Simulation` options (``dt``, ...).
+    """
+    opts = {"dt": 2e-6, "skin": 0.02e-3, "reorder_every": 2, **CASES[case], **overrides}
     rolling_friction = opts.pop("rolling_friction", 0.0)
     frozen = opts.pop("frozen", False)
     periodic = opts.pop("periodic", ())
@@ -42,13 +43,16 @@ def make_sim(case: str, n_side: int = 6, seed: int = 1) -> grainsim.Simulation:
     r = rng.uniform(r_lo, r_hi, n)
     lo = np.zeros(3)
     hi = x.max(axis=0) + 0.98e-3
-    hi[2] = x[:, 2].max() + 0.1e-3  # the open top, a little above the top layer
-    if periodic:  # a lattice that repeats across x: one spacing per column
+    hi[2] = x[:, 2].max() + 0.05e-3  # the open top, a little above the top layer
+    if periodic:  # a lattice that repeats across x, its last column at the face
+        x[:, 0] += spacing - 1.01e-3
         hi[0] = n_side * spacing
     v = rng.normal(0.0, 0.05, (n, 3))
     w = rng.normal(0.0, 20.0, (n, 3))
     top = grid[:, 2] == n_side - 1
     v[top & (grid[:, 0] % 2 == 0), 2] = 2.0  # thrown out through the open top
+    if periodic:
+        v[grid[:, 0] == n_side - 1, 0] = 2.0  # across the periodic face
     material = grainsim.Material(density=2500.0, youngs_modulus=5e6, poisson_ratio=0.3,
                                  restitution=0.5, friction=0.5, normal_stiffness=2000.0,
                                  tangential_stiffness=600.0, normal_damping=3000.0,
@@ -60,5 +64,14 @@ def make_sim(case: str, n_side: int = 6, seed: int = 1) -> grainsim.Simulation:
         w[frozen_mask] = 0.0
     return grainsim.Simulation(x, r, velocities=v, angular_velocities=w, box=(lo, hi),
                                walls=walls, periodic=periodic, material=material,
-                               frozen=frozen_mask, dt=2e-6, skin=0.02e-3, reorder_every=2,
-                               gravity=(0.0, 0.0, -9.81), **opts)
+                               frozen=frozen_mask, gravity=(0.0, 0.0, -9.81), **opts)
+
+
+#: The case whose step fails (an overlap beyond max_overlap at step 8, after a
+#: rebuild with a reorder): the state before that step must be kept.
+FAILING = "failing"
+
+
+def make_failing() -> grainsim.Simulation:
+    """27 particles with a time step far too large for them."""
+    return make_sim("hooke_cdt", n_side=3, dt=1e-4)
