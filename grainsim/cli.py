@@ -127,7 +127,8 @@ def _compare(args: argparse.Namespace) -> int:
                            distributions=tuple(args.distributions),
                            large_fraction=args.large_fraction, grids=tuple(args.grids),
                            cell_sizes=tuple(args.cell_sizes), skin=args.skin, scene=args.scene,
-                           readings=tuple(args.readings), solid_fraction=args.solid_fraction,
+                           readings=base.readings if args.readings is None
+                           else tuple(args.readings), solid_fraction=args.solid_fraction,
                            threads=args.threads, seed=args.seed)
     cases, variants = prepare(options)
     print(f"grainsim compare: {len(cases)} cases x {len(variants)} grids "
@@ -213,9 +214,11 @@ def _add_compare(commands) -> None:
     compare.add_argument("--scene", choices=SCENES, default=default.scene,
                          help="'settle': DEM steps; 'detect': contact detection only on random "
                               "packings (default %(default)s)")
-    compare.add_argument("--readings", nargs="+", choices=READINGS, default=list(READINGS),
+    compare.add_argument("--readings", nargs="+", choices=READINGS, default=None,
                          help="'ratio': fixed N and solid fraction; 'box': fixed N and box "
-                              "(default both)")
+                              "(default: ratio for the settle scene, whose poured beds would "
+                              "be a layer or two thin in the box reading's fixed box; both "
+                              "for detect; both with --quick)")
     compare.add_argument("--solid-fraction", type=float, default=None,
                          help="target solid fraction (default: "
                               + ", ".join(f"{k} {v}" for k, v in DEFAULT_SOLID_FRACTION.items())

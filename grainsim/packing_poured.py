@@ -234,17 +234,15 @@ def _first_event(m, e1, e2, rho, t_max, ri, active, n_act, cand, n_cand, pos, ra
             a = rho * (nx * e1[0] + ny * e1[1] + nz * e1[2])
             b = rho * (nx * e2[0] + ny * e2[1] + nz * e2[2])
             c = off - (nx * m[0] + ny * m[1] + nz * m[2])
-            scale = ri * ri
-        if abs(a - c) <= _TOUCH * scale:
-            # Touching at the start: an event now if the path goes into it; if it moves
-            # away, the circle may still come back to it (the root below).
+            scale = ri   # a, b, c are lengths here (squared lengths for spheres)
+        if a - c <= _TOUCH * scale:
+            # Touching at the start (or inside it by rounding): an event now if the path
+            # goes into it; if it moves away, the circle may still come back to it.
             if b < -_TOUCH * scale:
                 if best_t != 0.0 or k < best:
                     best_t = 0.0
                     best = k
                 continue
-        elif a < c:  # inside its contact distance already (it cannot be reached): no event
-            continue
         t = _first_root(a, b, c, t_max)
         if t > 0.0 and (best_t < 0.0 or t < best_t):
             best_t = t

@@ -254,8 +254,8 @@ def test_placement_is_one_swappable_function_and_the_report_says_so(tmp_path, mo
     assert all(r["contacts_match"] for r in result.rows)
     # the real one, by default
     monkeypatch.undo()
-    assert placement.placement("settle").place is placement._random_bed
-    assert "settle_packing" in placement.placement("settle").note
+    assert placement.placement("settle").place is placement.poured_bed
+    assert "poured_packing" in placement.placement("settle").note
 
 
 def test_other_load_is_measured_over_long_enough_intervals(tmp_path, monkeypatch):

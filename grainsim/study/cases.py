@@ -35,9 +35,18 @@ from ..physics.materials import solid_volume
 SCENES = ("settle", "detect")
 #: Readings of the sweep (see the module docstring).
 READINGS = ("ratio", "box")
-#: Default solid fraction per scene: random placement without overlap (the
-#: settle scene's start) stalls well below 0.38; detection packings may overlap.
+#: Default solid fraction of the box per scene: the settle scene's poured bed
+#: (solid fraction about 0.55) then fills the lower 40 % of its box; detection
+#: packings may overlap.
 DEFAULT_SOLID_FRACTION = {"settle": 0.2, "detect": 0.5}
+#: Default readings per scene.  The settle scene's bed is poured: in the ``box``
+#: reading's fixed box most cases hold too little solid volume to fill more than
+#: a layer or two on the floor (a solid fraction of the box of 0.0007 to 0.05 in
+#: the default sweep), which is no granular bed, so by default it runs the
+#: ``ratio`` reading only (``readings=("ratio", "box")`` runs both).
+DEFAULT_READINGS = {"settle": ("ratio",), "detect": READINGS}
+#: Highest solid fraction of the box for the settle scene: its poured bed must fit.
+MAX_SETTLE_SOLID_FRACTION = 0.4
 #: Largest overlap of the settle scene's start, as a fraction of the smaller radius.
 SETTLE_OVERLAP_TOLERANCE = 0.01
 #: Memory the sweep may plan to use, as a fraction of the memory available now.
@@ -68,10 +77,16 @@ class SweepOptions:
     cell_sizes: tuple[str, ...] = ("auto",)
     skin: float = 0.0
     scene: str = "settle"
-    readings: tuple[str, ...] = READINGS
+    readings: tuple[str, ...] | None = None
     solid_fraction: float | None = None
     threads: int = 0
     seed: int = 0
+
+    def resolved_readings(self) -> tuple[str, ...]:
+        """The readings in use: the option, or the scene's default (:data:`DEFAULT_READINGS`)."""
+        if self.readings is not None:
+            return tuple(self.readings)
+        return DEFAULT_READINGS.get(self.scene, READINGS)
 
     def resolved_solid_fraction(self) -> float:
         """The solid fraction in use: the option, or the scene's default."""
@@ -88,7 +103,8 @@ class SweepOptions:
 #: grids on a few small cases (ratios 1 and 10), seconds once the kernels are compiled.
 #: Its times are too short to compare grids; ratio 1 of the two distributions is the
 #: same run twice (report.md's repeatability check).
-QUICK_OPTIONS = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=5_000, steps=3, repeats=3)
+QUICK_OPTIONS = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=5_000, steps=3, repeats=3,
+                             readings=READINGS)
 
 
 @dataclass(frozen=True)
@@ -233,9 +249,10 @@ def validate_options(options: SweepOptions) -> None:
         raise ValueError(f"large fraction must lie in (0, 1], got {options.large_fraction!r}")
     if options.scene not in SCENES:
         raise ValueError(f"unknown scene {options.scene!r}; choose from {', '.join(SCENES)}")
-    if not options.readings or any(r not in READINGS for r in options.readings):
+    readings = options.resolved_readings()
+    if not readings or any(r not in READINGS for r in readings):
         raise ValueError(f"readings must be among {', '.join(READINGS)}, got "
-                         f"{list(options.readings)}")
+                         f"{list(readings)}")
     if not options.grids:
         raise ValueError("give at least one grid")
     if len(set(options.grids)) != len(options.grids):
@@ -264,9 +281,10 @@ def validate_options(options: SweepOptions) -> None:
     _positive("solid fraction", phi)
     if phi > 1:
         raise ValueError(f"solid fraction must be at most 1, got {phi!r}")
-    if options.scene == "settle" and phi > 0.3:
-        raise ValueError(f"solid fraction {phi} is too high for the settle scene's random "
-                         f"placement without overlap; use at most 0.3")
+    if options.scene == "settle" and phi > MAX_SETTLE_SOLID_FRACTION:
+        raise ValueError(f"solid fraction {phi} is too high for the settle scene: the poured "
+                         f"bed would rise above the box; use at most "
+                         f"{MAX_SETTLE_SOLID_FRACTION}")
     if not (_is_integer(options.threads) and options.threads >= 0):
         raise ValueError(f"threads must be an integer >= 0 (0: all), got {options.threads!r}")
     if not (_is_integer(options.seed) and options.seed >= 0):
@@ -285,7 +303,7 @@ def expand_cases(options: SweepOptions) -> list[Case]:
     phi = options.resolved_solid_fraction()
     rmax_top = max(b for _, b in pairs)
     specs = []  # (reading, distribution, rmin, rmax)
-    for reading in options.readings:
+    for reading in options.resolved_readings():
         for distribution in options.distributions:
             if reading == "ratio":
                 seen = set()

@@ -2,9 +2,13 @@
 
 - :func:`overlapping_packing` — the detection-only scene: centres uniform in a
   cube, spheres free to overlap (the standard input for timing contact search).
-- :func:`settle_packing` — the DEM scene's start: spheres placed at random in
-  a box at random, the smaller sphere of an overlapping pair drawing again
-  until no two overlap by more than a small tolerance, then listed in cell order.
+- :func:`poured_bed` — the DEM scene's start: the spheres poured into the box
+  (:func:`grainsim.packing.poured_packing`), every one resting on its
+  neighbours, then listed in cell order.
+- :func:`settle_packing` — random placement without overlap (the scene's
+  earlier start, a dilute gas): spheres placed at random in the box, the
+  smaller sphere of an overlapping pair drawing again until no two overlap by
+  more than a small tolerance, then listed in cell order.
 
 Both take the radii already drawn and the box side, so that the sweep decides
 what is held constant (see :mod:`grainsim.study.cases`).
@@ -26,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..contact import find_contacts
+from ..packing import poured_packing
 from .cases import SETTLE_OVERLAP_TOLERANCE
 
 #: Most rounds of random placement before the placement gives up.
@@ -167,10 +172,7 @@ def settle_packing(radii: np.ndarray, side: float, seed: int, overlap_tolerance:
     else:
         raise ValueError(f"random placement of {n} spheres in a box of side {side:g} m did not "
                          f"finish in {MAX_PLACEMENT_ROUNDS} rounds; lower the solid fraction")
-    cell = 2.0 * radii[0] if order_cell is None else float(order_cell)
-    index = np.minimum((positions / cell).astype(np.int64), int(side / cell))
-    order = np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
-    return positions[order], radii[order]
+    return cell_order(positions, radii, side, order_cell)
 
 
 @dataclass(frozen=True)
@@ -194,8 +196,36 @@ class Placement:
     note: str
 
 
-def _random_bed(radii: np.ndarray, side: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    return settle_packing(radii, side, seed, SETTLE_OVERLAP_TOLERANCE)
+def cell_order(positions: np.ndarray, radii: np.ndarray, side: float,
+               cell: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The spheres sorted by the cell of size ``cell`` (m) holding their centre, z slowest.
+
+    As a settled bed held in memory would be; default cell: the largest diameter.
+    """
+    cell = 2.0 * float(radii.max()) if cell is None else float(cell)
+    index = np.minimum((positions / cell).astype(np.int64), int(side / cell))
+    order = np.lexsort((index[:, 0], index[:, 1], index[:, 2]))
+    return positions[order], radii[order]
+
+
+def poured_bed(radii: np.ndarray, side: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """The settle scene's bed: the radii poured into the cube of side ``side`` (m).
+
+    :func:`grainsim.packing.poured_packing`: every sphere rests on three
+    others or walls (or on the floor), touching them by half of
+    :data:`~grainsim.study.cases.SETTLE_OVERLAP_TOLERANCE` of the smaller
+    radius; the bed fills the lower part of the cube.  Listed in cell order
+    (:func:`cell_order`).
+
+    Raises
+    ------
+    ValueError
+        If the bed would rise above the cube (its solid fraction too high).
+    """
+    radii = np.asarray(radii, dtype=np.float64)
+    positions = poured_packing(radii, ((0.0, 0.0, 0.0), (side, side, side)), seed=seed,
+                               max_overlap=SETTLE_OVERLAP_TOLERANCE)
+    return cell_order(positions, radii, side)
 
 
 def _overlapping_start(radii: np.ndarray, side: float,
@@ -203,16 +233,18 @@ def _overlapping_start(radii: np.ndarray, side: float,
     return overlapping_packing(radii, side, seed), radii
 
 
-#: The settle scene's bed: random placement without overlap (:func:`settle_packing`).
+#: The settle scene's bed: the radii poured into the box (:func:`poured_bed`).
 SETTLE_PLACEMENT = Placement(
-    "random", _random_bed,
-    f"spheres of the chosen distribution placed at random in the box without overlap (at "
-    f"most {SETTLE_OVERLAP_TOLERANCE:.0%} of the smaller radius; the smaller sphere of an "
-    f"overlapping pair draws again, so the largest settle first), then listed in cell order "
-    f"(`grainsim.study.placement.settle_packing`). The bed is loose: random placement "
-    f"without overlap stalls well below a solid fraction of 0.38. (The built-in lattice "
-    f"start is spaced by 2 rmax, which puts one sphere per 1-Particle:1-Cell cell whatever "
-    f"the distribution and would hide the seed's critical cases.)")
+    "poured", poured_bed,
+    f"spheres of the chosen distribution poured into the box one at a time, each "
+    f"dropped at a random place and rolled to rest on three others or the walls (or on "
+    f"the floor), as a bed poured under gravity settles (sequential deposition, "
+    f"`grainsim.packing.poured_packing`; contacts at an overlap of "
+    f"{SETTLE_OVERLAP_TOLERANCE / 2:.1%} of the smaller radius), then listed in cell order. "
+    f"The bed fills the lower part of the box, and every sphere touches its neighbours "
+    f"whatever the size distribution, as in a granular bed. (The earlier start, random "
+    f"placement without overlap at the box's solid fraction, `settle_packing`, was a "
+    f"dilute gas with almost no contacts.)")
 #: The detection scene's start: centres uniform in the cube (:func:`overlapping_packing`).
 DETECT_PLACEMENT = Placement(
     "overlapping", _overlapping_start,

@@ -255,7 +255,7 @@ def write_report(result, options: SweepOptions, scheduler: str | None = None) ->
         "final state; contacts per particle are 2 x touching pairs / N at the end of the "
         "timed steps.",
         "",
-        *[f"{READING_TEXT[r]}\n" for r in options.readings if r in readings],
+        *[f"{READING_TEXT[r]}\n" for r in options.resolved_readings() if r in readings],
         "## Machine",
         "",
         f"- {_cpu()}, {os.cpu_count()} logical cores, {platform.system()} "
