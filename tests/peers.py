@@ -137,3 +137,37 @@ def final_state(stdout: str, n: int) -> np.ndarray:
             rows[int(parts[1]) - 1] = [float(p) for p in parts[2:]]
     assert len(rows) == n, stdout[-3000:]
     return np.array([rows[i] for i in range(n)])
+
+
+def run_liggghts_impacts(workdir: Path, x, v, w, radius: float, lo, hi, mat, dt: float,
+                         steps: int):
+    """Spheres of one material and radius against each other and the floor, in LIGGGHTS.
+
+    Hertz–Mindlin with tangential history (``pair_style gran model hertz
+    tangential history``), a ``fix wall/gran`` plane at z = 0 of the spheres'
+    own material, no gravity, ``steps`` steps of ``dt``.  ``x``, ``v``, ``w``
+    (N, 3): initial positions, velocities, spins; ``lo``, ``hi``: the box.
+    Returns the final velocities and angular velocities, (N, 3) each, in input
+    order.
+    """
+    n = len(x)
+    write_spheres(workdir / "data.in", x, v, w, radius, mat.density, lo, hi)
+    deck = f"""atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+hard_particles yes
+read_data data.in
+neighbor {0.2 * radius!r} bin
+neigh_modify delay 0 every 1 check yes
+{liggghts_hertz_materials(mat)}pair_style gran model hertz tangential history
+pair_coeff * *
+timestep {dt!r}
+fix zw1 all wall/gran model hertz tangential history primitive type 1 zplane 0.0
+fix integr all nve/sphere
+run {steps}
+{print_final_state(n)}"""
+    data = final_state(run_deck(LIGGGHTS, workdir, deck, timeout=120), n)
+    return data[:, :3], data[:, 3:]

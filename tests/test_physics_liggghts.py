@@ -1,12 +1,12 @@
 """grainsim against the real peer, LIGGGHTS 3.8: oblique impacts with friction.
 
 In the style of the Chung & Ooi (Granular Matter 13, 2011) DEM benchmark tests:
-a sphere hitting a flat wall (their tests 5 and 6) and a sphere hitting a sphere
-at rest (tests 7 and 8) at several impact angles, with friction, some spheres
-spinning before impact.  All impacts run at once in one LIGGGHTS run and one
-grainsim run (the bodies never meet each other).  This is the test that
-exercises the tangential spring, its projection, its damping and the Coulomb
-cap: low angles stick, high angles slide.
+a sphere hitting a flat wall (as in their tests 4 to 6) and a sphere hitting a
+sphere at rest (their tests 7 and 8 are sphere-sphere impacts) at several impact
+angles, with friction, some spheres spinning before impact.  All impacts run at
+once in one LIGGGHTS run and one grainsim run (the bodies never meet each
+other).  This is the test that exercises the tangential spring, its projection,
+its damping and the Coulomb cap: low angles stick, high angles slide.
 
 Tolerance: rebound velocity and spin of every sphere within 1e-6 of LIGGGHTS'
 (relative to the impact speed, and to ``speed / R`` for spin), far inside the
@@ -15,20 +15,9 @@ issue's 1 %; the observed difference is ~1e-12, the 15 digits LIGGGHTS prints.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
-from peers import (
-    LIGGGHTS,
-    NEEDS_LIGGGHTS,
-    final_state,
-    impact_scene,
-    liggghts_hertz_materials,
-    print_final_state,
-    run_deck,
-    write_spheres,
-)
+from peers import NEEDS_LIGGGHTS, impact_scene, run_liggghts_impacts
 
 import grainsim
 
@@ -36,33 +25,8 @@ pytestmark = NEEDS_LIGGGHTS
 
 ANGLES = (0.0, 5.0, 15.0, 30.0, 45.0, 60.0, 75.0)
 
-
-def run_liggghts(workdir: Path, x, v, w, radius, lo, hi, mat, dt, steps):
-    """Run the scene in LIGGGHTS; returns final velocities and angular velocities."""
-    n = len(x)
-    write_spheres(workdir / "data.in", x, v, w, radius, mat.density, lo, hi)
-    deck = f"""atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-hard_particles yes
-read_data data.in
-neighbor {0.2 * radius!r} bin
-neigh_modify delay 0 every 1 check yes
-{liggghts_hertz_materials(mat)}pair_style gran model hertz tangential history
-pair_coeff * *
-timestep {dt!r}
-fix zw1 all wall/gran model hertz tangential history primitive type 1 zplane 0.0
-fix integr all nve/sphere
-run {steps}
-{print_final_state(n)}"""
-    data = final_state(run_deck(LIGGGHTS, workdir, deck, timeout=120), n)
-    return data[:, :3], data[:, 3:]
-
 MATERIALS = {
-    # Chung & Ooi test 5/7 material: alumina, R = 2.5 mm, 3.9 m/s.
+    # Chung & Ooi tests 3 and 4: alumina, R = 2.5 mm, 3.9 m/s.
     "alumina": (grainsim.Material(density=4000.0, youngs_modulus=3.8e11, poisson_ratio=0.23,
                                   restitution=0.98, friction=0.092), 2.5e-3, 3.9, 1e-8, 5000),
     # A soft, lossy, frictional material (normal and tangential damping at work).
@@ -75,7 +39,7 @@ MATERIALS = {
 def test_oblique_impacts_match_liggghts(name, tmp_path):
     mat, radius, speed, dt, steps = MATERIALS[name]
     x, v, w, lo, hi = impact_scene(radius, speed, ANGLES)
-    v_ref, w_ref = run_liggghts(tmp_path, x, v, w, radius, lo, hi, mat, dt, steps)
+    v_ref, w_ref = run_liggghts_impacts(tmp_path, x, v, w, radius, lo, hi, mat, dt, steps)
 
     sim = grainsim.Simulation.from_arrays(x, np.full(len(x), radius), v, w, box=(lo, hi),
                                           walls=("z-",), material=mat, model="hertz",
