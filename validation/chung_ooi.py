@@ -410,9 +410,15 @@ def figure(curves: dict, path: Path) -> None:
         if peer is not None:
             ax.plot(xs, peer[1][:, 1] * radius / (mu * vn), "x", color=line.get_color(),
                     label=f"LIGGGHTS, {name}")
-        e = gv[:, 2] / vn
-        ax.plot(xs, 2.5 * (1.0 + e), ":", color=line.get_color(),
-                label=f"sliding limit 5/2 (1 + e), {name}")
+        mat = (TEST4 if test == 4 else TEST5)[name]
+        limit = []
+        for k in range(len(xs)):
+            overlap = hertz_impact(sphere_mass(mat, radius), radius,
+                                   effective_modulus(mat, mat), vn[k])["overlap"]
+            sl = sliding_limit(v[k, 0], vn[k], gv[k, 2] / vn[k], mu, radius, overlap)
+            limit.append(np.nan if sl is None else sl[1] * radius / (mu * vn[k]))
+        ax.plot(xs, limit, "-", color="0.5", lw=4, alpha=0.4, zorder=0,
+                label=f"rigid-body sliding, {name}")
     axes[0].set_xlabel("impact angle from the normal (deg)")
     axes[1].set_xlabel("vt / (mu vn)")
     for ax, title in zip(axes, ("test 4: 3.9 m/s at varying angles",
