@@ -292,10 +292,6 @@ def sliding_limit(vt: float, vn: float, e: float, mu: float, radius: float,
     return vt - mu * (1.0 + e) * vn, 2.5 * mu * (1.0 + e) * vn * arm / radius
 
 
-def rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
-
-
 def run_tests(steps_per_contact: int, liggghts: bool) -> tuple[list[dict], dict]:
     rows: list[dict] = []
     curves: dict = {}
@@ -305,22 +301,18 @@ def run_tests(steps_per_contact: int, liggghts: bool) -> tuple[list[dict], dict]
         rows.append({"test": test, "case": case, "quantity": quantity, "grainsim": value,
                      "reference": reference, "source": source, "rel_diff": diff})
 
-    for name, mat in TEST1.items():
-        r = traced_impact(mat, 0.010, 20.0, wall=False, steps_per_contact=steps_per_contact)
-        for q, unit in (("overlap", 1e6), ("force", 1e-3), ("duration", 1e6)):
-            add(1, name, {"overlap": "max overlap (um)", "force": "max force (kN)",
-                          "duration": "contact duration (us)"}[q],
-                r[q] * unit, r["reference"][q] * unit, "Hertz")
-        add(1, name, "restitution", r["restitution"], 1.0, "elastic")
-    for name, mat in TEST2.items():
-        rigid = dataclasses.replace(mat, youngs_modulus=RIGID * mat.youngs_modulus)
-        r = traced_impact(mat, 0.10, 0.2, wall=True, steps_per_contact=steps_per_contact,
-                          wall_material=rigid)
-        for q, unit in (("overlap", 1e6), ("force", 1e-3), ("duration", 1e6)):
-            add(2, name, {"overlap": "max overlap (um)", "force": "max force (kN)",
-                          "duration": "contact duration (us)"}[q],
-                r[q] * unit, r["reference"][q] * unit, "Hertz")
-        add(2, name, "restitution", r["restitution"], 1.0, "elastic")
+    labels = {"overlap": ("max overlap (um)", 1e6), "force": ("max force (kN)", 1e-3),
+              "duration": ("contact duration (us)", 1e6)}
+    normal = [(1, name, mat, 0.010, 20.0, None) for name, mat in TEST1.items()]
+    normal += [(2, name, mat, 0.10, 0.2,
+                dataclasses.replace(mat, youngs_modulus=RIGID * mat.youngs_modulus))
+               for name, mat in TEST2.items()]
+    for test, name, mat, radius, speed, wall_material in normal:
+        r = traced_impact(mat, radius, speed, wall=wall_material is not None,
+                          steps_per_contact=steps_per_contact, wall_material=wall_material)
+        for q, (label, unit) in labels.items():
+            add(test, name, label, r[q] * unit, r["reference"][q] * unit, "Hertz")
+        add(test, name, "restitution", r["restitution"], 1.0, "elastic")
 
     for name, base in TEST3.items():
         mats = [dataclasses.replace(base, restitution=e) for e in RESTITUTIONS]
@@ -338,18 +330,18 @@ def run_tests(steps_per_contact: int, liggghts: bool) -> tuple[list[dict], dict]
         v = np.stack([3.9 * np.sin(a), np.zeros_like(a), -3.9 * np.cos(a)], axis=1)
         gv, gw, peer, _ = plane_impacts(mat, 2.5e-3, v, steps_per_contact // 2, liggghts)
         curves[(4, name)] = (np.array(ANGLES), v, gv, gw, peer)
-        tangential(rows, add, 4, name, mat, 2.5e-3, v, gv, gw, peer, ANGLES, "deg")
+        tangential(add, 4, name, mat, 2.5e-3, v, gv, gw, peer, ANGLES, "deg")
 
     for name, mat in TEST5.items():
         vt = np.array(TANGENTIAL_SPEEDS)
         v = np.stack([vt, np.zeros_like(vt), np.full_like(vt, -5.0)], axis=1)
         gv, gw, peer, _ = plane_impacts(mat, 0.010, v, steps_per_contact // 2, liggghts)
         curves[(5, name)] = (vt / (mat.friction * 5.0), v, gv, gw, peer)
-        tangential(rows, add, 5, name, mat, 0.010, v, gv, gw, peer, TANGENTIAL_SPEEDS, "m/s")
+        tangential(add, 5, name, mat, 0.010, v, gv, gw, peer, TANGENTIAL_SPEEDS, "m/s")
     return rows, curves
 
 
-def tangential(rows, add, test, name, mat, radius, v, gv, gw, peer, labels, unit):
+def tangential(add, test, name, mat, radius, v, gv, gw, peer, labels, unit):
     """Rows of an oblique test: rebound against the sliding limit and LIGGGHTS."""
     for k, label in enumerate(labels):
         vt, vn = v[k, 0], -v[k, 2]
