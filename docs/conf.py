@@ -100,5 +100,26 @@ class CliHelp(Directive):
         return [nodes.literal_block(text, text)]
 
 
+# ``.. grainsim-scene-reference::`` renders every table and key of a scene file from
+# grainsim.io.scene_tables.SCHEMA, the declaration the validator checks against, so
+# the reference cannot drift from what ``grainsim run`` accepts.
+from docutils.statemachine import StringList  # noqa: E402
+from sphinx.util.docutils import SphinxDirective  # noqa: E402
+from sphinx.util.nodes import nested_parse_with_titles  # noqa: E402
+
+
+class SceneReference(SphinxDirective):
+    def run(self):
+        from grainsim.io.scene_tables import reference_rst
+
+        node = nodes.section()
+        node.document = self.state.document
+        source = "grainsim/io/scene_tables.py (SCHEMA)"
+        text = StringList(reference_rst().splitlines(), source=source)
+        nested_parse_with_titles(self.state, text, node)
+        return node.children
+
+
 def setup(app):
     app.add_directive("grainsim-cli-help", CliHelp)
+    app.add_directive("grainsim-scene-reference", SceneReference)

@@ -2,114 +2,28 @@
 
 A scene names the box and its walls, the particles (generated, or read from a
 CSV/NPZ file), the materials and contact model, the contact grid and skin, the
-time step, how long to run and what to write.  SI units throughout.  Every
-table and key, with its default, is listed below; ``examples/*.toml`` are
-commented, runnable scenes.
+time step, how long to run and what to write.  SI units throughout;
+``examples/*.toml`` are commented, runnable scenes.
 
-Schema
+Tables
 ------
-``[box]`` (required)
-    ``lo``, ``hi`` : 3 numbers (m), required, ``lo < hi`` on every axis.
-    ``walls`` : list of faces from ``"x-" "x+" "y-" "y+" "z-" "z+"`` that are
-    walls; the others are open (particles leaving through them are removed).
-    Default: all six, less those of periodic axes.
-    ``periodic`` : list of axes from ``"x" "y" "z"`` that are periodic
-    (particles wrap around them; no walls there: naming one is an error).
-    Default: none.
-``[particles]`` (required; ``count = 0`` with insertions), either read from a file:
-    ``file`` : path of a ``.csv`` or ``.npz`` particle file, relative to the
-    scene file (columns: :mod:`grainsim.io.particles_file`).
-or generated:
-    ``count`` : int >= 0, required.
-    ``radius`` : a number (m), or a table ``{ distribution = "uniform" |
-    "bidisperse" | "volume", min = m, max = m, large_fraction = 0.01 }``
-    (:func:`grainsim.packing.random_radii`), required.
-    ``region`` : ``{ lo = [..], hi = [..] }`` (m), inside the box.  Default:
-    the box.
-    ``arrangement`` : ``"lattice"`` (a jittered simple cubic lattice of
-    spacing ``2 r_max (1 + gap)``, filled x first, then y, then z from the
-    bottom of the region; no two spheres touch), ``"random"`` (centres
-    uniform in the region, spheres may overlap) or ``"dense"`` (a dense random
-    packing of the whole region, :func:`grainsim.packing.dense_packing` with
-    every face of the region a wall: each sphere wholly inside the region, no
-    two overlapping by more than 0.005 of the smaller radius; the region's
-    solid fraction, the spheres' volume over its volume, is what is reached,
-    so size the region for it: up to about 0.6 for equal spheres, more for
-    wide distributions; a region too small for its spheres is an error).
-    Default ``"lattice"``.
-    ``gap`` : lattice gap, > 0 (``"lattice"`` only).  Default 0.1.
-    ``seed`` : int.  Default 0.
-    ``velocity`` : 3 numbers (m/s), initial velocity of every particle.
-    Default ``[0, 0, 0]``.
-    ``type`` : int >= 0, the type of every generated particle.  Default 0.
-``[materials.NAME]`` (at least one)
-    ``density`` (kg/m^3), ``youngs_modulus`` (Pa), ``poisson_ratio``,
-    ``restitution``, ``friction`` required; ``normal_stiffness``,
-    ``tangential_stiffness`` (N/m) for the linear and hooke models,
-    ``normal_damping``, ``tangential_damping`` (1/s) for the hooke model,
-    ``rolling_friction`` (default 0) (:class:`grainsim.Material`).
-``[physics]``
-    ``model`` : ``"hertz"``, ``"linear"`` or ``"hooke"``.  Default ``"hertz"``.
-    ``rolling_model`` : ``"epsd2"``, ``"cdt"`` or ``"none"`` (acts where a
-    material has ``rolling_friction > 0``).  Default ``"epsd2"``.
-    ``gravity`` : 3 numbers (m/s^2).  Default ``[0, 0, -9.81]``.
-    ``types`` : list of material names; particle type ``k`` is made of
-    ``types[k]``.  Default: the only material (required with several).
-    ``wall_material`` : a material name.  Default: each particle meets walls
-    of its own material.
-    ``max_overlap`` : fraction of the radius, in (0, 1).  Default 0.25.
-    ``frozen_types`` : list of type indices whose particles are frozen (in
-    contacts, never moving; :class:`grainsim.Simulation` ``frozen``): the initial
-    particles of those types; an insertion may not insert a frozen type.  Default ``[]``.
-``[grid]``
-    ``kind`` : contact grid, one of :data:`grainsim.contact.GRIDS` that the
-    engine accepts (``"center"``, ``"overlap"``, ...).  Default ``"center"``.
-    ``cell_size`` : m, or ``"auto"`` (the grid's default).  Default ``"auto"``.
-    ``skin`` : Verlet skin (m) >= 0, or ``"auto"`` (0.4 r_max).  Default ``"auto"``.
-    ``reorder_every`` : int >= 0.  Default 20.
-``[run]`` (required)
-    ``steps`` : int >= 0, or ``time`` : simulated seconds > 0 (one of the two).
-    ``dt`` : s, or ``"auto"`` (:func:`grainsim.physics.default_time_step`).
-    Default ``"auto"``.
-    ``threads`` : Numba threads, 0 for all.  Default 0.
-``[output]``
-    ``directory`` : where outputs go, relative to the current folder; not
-    empty (``"."`` is the current folder).  Default ``"<scene file stem>-out"``.
-    A folder holding a previous run's outputs is refused unless ``grainsim
-    run --overwrite`` (:mod:`grainsim.io.output_folder`).
-    ``[output.vtk]`` : ``every`` (steps) or ``interval`` (s); ``contacts``
-    (bool, also write the contact network; default false).  No VTK output
-    without this table.
-    ``[output.log]`` : ``every`` or ``interval``.  Default: 100 rows per run.
-    ``[output.checkpoint]`` : ``every`` or ``interval``.  Default: none (the
-    command line's ``--checkpoint-every`` also sets it).
-
-``[[insertions]]`` (any number; :class:`grainsim.Insertion`)
-    ``region = { lo = [..], hi = [..] }`` (m) and ``radius`` (a number, or
-    ``{ distribution, min, max }``) required; ``rate`` (particles/s) or
-    ``mass_rate`` (kg/s), one of them; ``count``, ``mass`` (kg), ``stop`` (s),
-    ``name`` optional; ``velocity`` (default ``[0, 0, 0]``), ``velocity_spread``
-    (0), ``type`` (0, an index into ``physics.types``), ``start`` (0 s),
-    ``every`` (100 steps), ``seed`` (0), ``attempts`` (50).
-``[[outlets]]`` (any number; :class:`grainsim.Outlet`)
-    ``region = { lo = [..], hi = [..] }`` (m), required; ``name`` optional.
-``[[meshes]]`` (any number; :class:`grainsim.Mesh`, triangle-mesh walls)
-    ``file`` (an STL or any surface file meshio reads, relative to the scene
-    file; ``scale`` multiplies its coordinates, e.g. 1e-3 for mm) or ``shape``
-    (``"cylinder"``, ``"funnel"``, ``"plate_with_hole"``) with ``params`` (the
-    keyword arguments of :func:`grainsim.mesh.cylinder`, ...), one of the two;
-    ``name`` (default ``mesh<k>``), ``material`` (a ``[materials]`` name;
-    default the walls'), ``move = [vx, vy, vz]`` (m/s), ``rotate = { point,
-    axis, angular_velocity }`` (rad/s, right-hand rule), ``merge_tolerance`` (m).
+``[box]``, ``[particles]``, ``[materials.NAME]`` and ``[run]`` are required;
+``[physics]``, ``[grid]``, ``[output]`` (with ``[output.vtk]``,
+``[output.log]``, ``[output.checkpoint]``), ``[[insertions]]``,
+``[[outlets]]`` and ``[[meshes]]`` are optional.  Every key with its type,
+default, unit and meaning is declared once, in
+:data:`grainsim.io.scene_tables.SCHEMA`; the documentation's "Scene file
+reference" page is rendered from it.
 
 Any unknown key, wrong type, missing required value or impossible geometry is
 a :class:`~grainsim.io.errors.SceneError` naming the file, line and key.
 
 This module is the home of :class:`Scene` and of reading scenes
 (:func:`read_scene`, :func:`parse_scene`, :func:`load_scene`); the work is
-split by concept: :mod:`~grainsim.io.scene_schema` checks the tables against
-the schema above and fills in the defaults, :mod:`~grainsim.io.scene_particles`
-generates or reads the particles, :mod:`~grainsim.io.toml_writer` writes a
+split by concept: :mod:`~grainsim.io.scene_tables` declares the tables and
+keys, :mod:`~grainsim.io.scene_schema` checks a scene against them and fills in
+the defaults, :mod:`~grainsim.io.scene_particles` generates or reads the
+particles, :mod:`~grainsim.io.toml_writer` writes a
 config back as TOML (:meth:`Scene.to_toml`).
 """
 

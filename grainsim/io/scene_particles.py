@@ -17,6 +17,7 @@ from ..scenes import lattice_shape, separated_lattice
 from .errors import SceneError
 from .particles_file import ParticleData, load_particles
 from .scene_schema import SceneContext
+from .scene_tables import DEFAULT_LARGE_FRACTION
 
 __all__ = ["check_particles", "generate_particles", "initial_particles"]
 
@@ -56,7 +57,7 @@ def generate_particles(spec: dict, ctx: SceneContext | None = None) -> ParticleD
                             types=np.empty(0, np.int64))
     count, radius, seed = spec["count"], spec["radius"], spec["seed"]
     radii = random_radii(count, radius["min"], radius["max"], radius["distribution"],
-                         radius.get("large_fraction", 0.01), seed=seed)
+                         radius.get("large_fraction", DEFAULT_LARGE_FRACTION), seed=seed)
     r_max = radius["max"]
     lo, hi = np.array(spec["region"]["lo"]), np.array(spec["region"]["hi"])
     rng = np.random.default_rng(seed + 1)

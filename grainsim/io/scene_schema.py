@@ -1,10 +1,14 @@
-"""Validation of a scene's TOML tables: the schema of :mod:`grainsim.io.scene`, enforced.
+"""Validation of a scene's TOML tables against :data:`grainsim.io.scene_tables.SCHEMA`.
 
 :func:`validate_config` turns the tables a TOML parser read into the scene's
 configuration, every default filled in (``"auto"`` where the engine chooses),
 or raises a :class:`~grainsim.io.errors.SceneError` naming the file, line and
 key of the first unknown key, wrong type, missing value or impossible
-geometry.  :func:`key_lines` and :class:`SceneContext` find those lines.
+geometry.  The allowed and required keys, their types, bounds, choices and
+defaults come from the declared schema (:mod:`grainsim.io.scene_tables`, which
+the documentation also renders); what needs code (geometry, material names,
+"exactly one of" pairs) is here.  :func:`key_lines` and :class:`SceneContext`
+find the lines errors name.
 """
 
 from __future__ import annotations
@@ -17,36 +21,26 @@ from typing import Any
 
 import numpy as np
 
-from ..contact import GRIDS
 from ..insertion import Insertion
 from ..mesh import Mesh
 from ..observables import validate_region
 from ..outlets import Outlet
-from ..packing import DISTRIBUTIONS
-from ..physics import FACES, MODELS, ROLLING_MODELS, Material
+from ..physics import FACES, Material
 from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
+from .scene_tables import (
+    DEFAULT_GAP,
+    DEFAULT_LOG_ROWS,
+    MESH_SHAPE_FUNCTIONS,
+    Key,
+    Table,
+    mesh_params_table,
+    table,
+    top_level_tables,
+)
 
 __all__ = ["DEFAULT_GAP", "DEFAULT_LOG_ROWS", "SceneContext", "insertion_from_spec",
            "key_lines", "outlet_from_spec", "validate_config"]
-
-_TABLES = ("box", "particles", "materials", "physics", "grid", "run", "output", "insertions",
-           "outlets", "meshes")
-_INSERTION_KEYS = ("region", "rate", "mass_rate", "count", "mass", "radius", "velocity",
-                   "velocity_spread", "type", "start", "stop", "every", "seed", "attempts",
-                   "name")
-_MATERIAL_KEYS = ("density", "youngs_modulus", "poisson_ratio", "restitution", "friction",
-                  "normal_stiffness", "tangential_stiffness", "normal_damping",
-                  "tangential_damping", "rolling_friction")
-_MATERIAL_REQUIRED = _MATERIAL_KEYS[:5]
-_GENERATE_KEYS = ("count", "radius", "region", "arrangement", "gap", "seed", "velocity", "type")
-_ARRANGEMENTS = ("lattice", "random", "dense")
-_OUTPUT_STREAMS = ("vtk", "log", "checkpoint")
-#: Rows of the CSV log over a run when ``[output.log]`` is not given.
-DEFAULT_LOG_ROWS = 100
-#: Lattice gap of generated particles when ``particles.gap`` is not given.
-DEFAULT_GAP = 0.1
-
 
 # ---- where keys are: dotted key -> line ------------------------------------------------
 _HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
@@ -144,25 +138,33 @@ def _type_name(value: Any) -> str:
             list: "a list", dict: "a table"}.get(type(value), type(value).__name__)
 
 
-def _number(ctx: SceneContext, key: str, value: Any, *, positive: bool = False,
-            nonnegative: bool = False) -> float:
+def _bounded(ctx: SceneContext, key: str, value: float, bound: str | None) -> None:
+    """``value`` within a :data:`~grainsim.io.scene_tables.BOUNDS` bound."""
+    if bound is None:
+        return
+    if bound == "> 0" and value <= 0:
+        raise ctx.error(key, f"must be positive, got {value!r}")
+    if bound.startswith(">=") and value < int(bound[2:]):
+        raise ctx.error(key, f"must be {bound}, got {value!r}")
+    if (bound == "(0, 1)" and not 0.0 < value < 1.0) or \
+            (bound == "[0, 1]" and not 0.0 <= value <= 1.0):
+        raise ctx.error(key, f"must lie in {bound}, got {value!r}")
+
+
+def _number(ctx: SceneContext, key: str, value: Any, bound: str | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ctx.error(key, f"expected a number, got {_type_name(value)} ({value!r})")
     value = float(value)
     if not math.isfinite(value):
         raise ctx.error(key, f"must be finite, got {value!r}")
-    if positive and value <= 0:
-        raise ctx.error(key, f"must be positive, got {value!r}")
-    if nonnegative and value < 0:
-        raise ctx.error(key, f"must be >= 0, got {value!r}")
+    _bounded(ctx, key, value, bound)
     return value
 
 
-def _integer(ctx: SceneContext, key: str, value: Any, *, minimum: int | None = None) -> int:
+def _integer(ctx: SceneContext, key: str, value: Any, bound: str | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ctx.error(key, f"expected an integer, got {_type_name(value)} ({value!r})")
-    if minimum is not None and value < minimum:
-        raise ctx.error(key, f"must be >= {minimum}, got {value!r}")
+    _bounded(ctx, key, value, bound)
     return int(value)
 
 
@@ -180,8 +182,46 @@ def _vector(ctx: SceneContext, key: str, value: Any) -> list[float]:
     return [_number(ctx, f"{key}[{k}]", v) for k, v in enumerate(value)]
 
 
-def _table(ctx: SceneContext, key: str, value: Any, allowed: tuple[str, ...],
-           required: tuple[str, ...] = ()) -> dict:
+def _auto_or_number(ctx: SceneContext, key: str, value: Any, bound: str | None) -> float | str:
+    if value == "auto":
+        return "auto"
+    if isinstance(value, str):
+        raise ctx.error(key, f"expected a number or \"auto\", got {value!r}")
+    return _number(ctx, key, value, bound)
+
+
+def _boolean(ctx: SceneContext, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ctx.error(key, f"expected a boolean, got {value!r}")
+    return value
+
+
+def _value(ctx: SceneContext, where: str, key: Key, value: Any) -> Any:
+    """``value`` checked against ``key``'s declared type, bound and choices."""
+    if key.type == "number":
+        return _number(ctx, where, value, key.bound)
+    if key.type == "integer":
+        return _integer(ctx, where, value, key.bound)
+    if key.type == "string":
+        return _string(ctx, where, value, key.choices)
+    if key.type == "boolean":
+        return _boolean(ctx, where, value)
+    if key.type == "vector":
+        return _vector(ctx, where, value)
+    if key.type == "number or auto":
+        return _auto_or_number(ctx, where, value, key.bound)
+    raise TypeError(f"{where}: a {key.type} key is checked by its section")  # a schema bug
+
+
+def _get(ctx: SceneContext, spec: dict, schema: Table, name: str, prefix: str | None = None
+         ) -> Any:
+    """``spec[name]``, or the declared default, checked against the declared key."""
+    key = schema[name]
+    return _value(ctx, f"{prefix or schema.name}.{name}", key, spec.get(name, key.default))
+
+
+def _keys(ctx: SceneContext, key: str, value: Any, allowed: tuple[str, ...],
+          required: tuple[str, ...] = ()) -> dict:
     if not isinstance(value, dict):
         raise ctx.error(key, f"expected a table, got {_type_name(value)} ({value!r})")
     for name in value:
@@ -194,12 +234,9 @@ def _table(ctx: SceneContext, key: str, value: Any, allowed: tuple[str, ...],
     return value
 
 
-def _auto_or_number(ctx: SceneContext, key: str, value: Any, **checks: bool) -> float | str:
-    if value == "auto":
-        return "auto"
-    if isinstance(value, str):
-        raise ctx.error(key, f"expected a number or \"auto\", got {value!r}")
-    return _number(ctx, key, value, **checks)
+def _table(ctx: SceneContext, key: str, value: Any, schema: Table) -> dict:
+    """``value`` a table with only ``schema``'s keys and all its required ones."""
+    return _keys(ctx, key, value, schema.names, schema.required_names)
 
 
 def _corners(ctx: SceneContext, key: str, spec: dict, error_key: str) -> tuple[list, list]:
@@ -214,14 +251,17 @@ def _corners(ctx: SceneContext, key: str, spec: dict, error_key: str) -> tuple[l
 
 
 # ---- sections --------------------------------------------------------------------------
+_BOX = table("box")
+
+
 def _box(ctx: SceneContext, raw: Any) -> dict:
-    box = _table(ctx, "box", raw, ("lo", "hi", "walls", "periodic"), ("lo", "hi"))
+    box = _table(ctx, "box", raw, _BOX)
     lo, hi = _corners(ctx, "box", box, "box.hi")
-    periodic = box.get("periodic", [])
+    periodic = box.get("periodic", _BOX["periodic"].default)
     if not isinstance(periodic, list):
         raise ctx.error("box.periodic", f"expected a list of axis names, got {periodic!r}")
     for k, axis in enumerate(periodic):
-        _string(ctx, f"box.periodic[{k}]", axis, ("x", "y", "z"))
+        _string(ctx, f"box.periodic[{k}]", axis, _BOX["periodic"].choices)
     if len(set(periodic)) != len(periodic):
         raise ctx.error("box.periodic", f"an axis is named twice: {periodic}")
     # A periodic axis has no walls: by default every face of the other axes is one.
@@ -229,7 +269,7 @@ def _box(ctx: SceneContext, raw: Any) -> dict:
     if not isinstance(walls, list):
         raise ctx.error("box.walls", f"expected a list of face names, got {walls!r}")
     for k, wall in enumerate(walls):
-        _string(ctx, f"box.walls[{k}]", wall, FACES)
+        _string(ctx, f"box.walls[{k}]", wall, _BOX["walls"].choices)
         if wall[0] in periodic:
             raise ctx.error(f"box.walls[{k}]", f"wall {wall!r} is on the periodic axis "
                                                f"{wall[0]!r}: a periodic axis has no walls")
@@ -239,60 +279,54 @@ def _box(ctx: SceneContext, raw: Any) -> dict:
             "periodic": [a for a in "xyz" if a in periodic]}
 
 
+_PARTICLES = table("particles")
+_RADIUS = table("particles.radius")
+
+
 def _radius(ctx: SceneContext, raw: Any) -> dict:
     key = "particles.radius"
     if not isinstance(raw, dict):
-        value = _number(ctx, key, raw, positive=True)
+        value = _number(ctx, key, raw, _PARTICLES["radius"].bound)
         return {"distribution": "uniform", "min": value, "max": value}
-    spec = _table(ctx, key, raw, ("distribution", "min", "max", "large_fraction"),
-                  ("min", "max"))
-    out = {"distribution": _string(ctx, f"{key}.distribution",
-                                   spec.get("distribution", "uniform"), DISTRIBUTIONS),
-           "min": _number(ctx, f"{key}.min", spec["min"], positive=True),
-           "max": _number(ctx, f"{key}.max", spec["max"], positive=True)}
+    spec = _table(ctx, key, raw, _RADIUS)
+    out = {name: _get(ctx, spec, _RADIUS, name) for name in ("distribution", "min", "max")}
     if out["min"] > out["max"]:
         raise ctx.error(f"{key}.min", f"min={out['min']!r} exceeds max={out['max']!r}")
     if "large_fraction" in spec:
-        fraction = _number(ctx, f"{key}.large_fraction", spec["large_fraction"])
-        if not 0.0 <= fraction <= 1.0:
-            raise ctx.error(f"{key}.large_fraction", f"must lie in [0, 1], got {fraction!r}")
-        out["large_fraction"] = fraction
+        out["large_fraction"] = _get(ctx, spec, _RADIUS, "large_fraction")
     return out
 
 
 def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
-    spec = _table(ctx, "particles", raw, ("file",) + _GENERATE_KEYS)
+    spec = _table(ctx, "particles", raw, _PARTICLES)
     if "file" in spec:
         extra = [k for k in spec if k != "file"]
         if extra:
             raise ctx.error(f"particles.{extra[0]}", "particles come from a file or are "
                             "generated, not both: remove 'file' or the generation keys")
-        name = _string(ctx, "particles.file", spec["file"])
+        name = _get(ctx, spec, _PARTICLES, "file")
         base = ctx.path.parent if ctx.path is not None else Path.cwd()
         return {"file": str((base / name).resolve())}
     if "count" not in spec:
         raise ctx.error("particles", "missing required key: give particles.file, or "
                                      "particles.count and particles.radius to generate them")
-    count = _integer(ctx, "particles.count", spec["count"], minimum=0)
+    count = _get(ctx, spec, _PARTICLES, "count")
     if count == 0 and set(spec) == {"count"}:
         return {"count": 0}  # an empty start (insertions bring the particles)
     if "radius" not in spec:
         raise ctx.error("particles", "missing required key particles.radius")
     out: dict[str, Any] = {"count": count, "radius": _radius(ctx, spec["radius"])}
     region = _region(ctx, "particles.region",
-                     spec.get("region", {"lo": box["lo"], "hi": box["hi"]}), "particles.region")
+                     spec.get("region", {"lo": box["lo"], "hi": box["hi"]}),
+                     table("particles.region"), "particles.region")
     lo, hi = region["lo"], region["hi"]
     for axis in range(3):
         if lo[axis] < box["lo"][axis] or hi[axis] > box["hi"][axis]:
             raise ctx.error("particles.region", f"region lo={lo} hi={hi} is not inside the box "
                                                 f"lo={box['lo']} hi={box['hi']}")
     out["region"] = {"lo": lo, "hi": hi}
-    out["arrangement"] = _string(ctx, "particles.arrangement",
-                                 spec.get("arrangement", "lattice"), _ARRANGEMENTS)
-    out["gap"] = _number(ctx, "particles.gap", spec.get("gap", DEFAULT_GAP), positive=True)
-    out["seed"] = _integer(ctx, "particles.seed", spec.get("seed", 0), minimum=0)
-    out["velocity"] = _vector(ctx, "particles.velocity", spec.get("velocity", [0.0, 0.0, 0.0]))
-    out["type"] = _integer(ctx, "particles.type", spec.get("type", 0), minimum=0)
+    for name in ("arrangement", "gap", "seed", "velocity", "type"):
+        out[name] = _get(ctx, spec, _PARTICLES, name)
     # Geometry: does the requested count fit?
     r_max = out["radius"]["max"]
     extent = np.subtract(hi, lo)
@@ -311,14 +345,18 @@ def _particles(ctx: SceneContext, raw: Any, box: dict) -> dict:
     return out
 
 
+_MATERIALS = table("materials")
+
+
 def _materials(ctx: SceneContext, raw: Any) -> dict:
     if not isinstance(raw, dict) or not raw:
         raise ctx.error("materials", "expected at least one [materials.NAME] table")
     out = {}
     for name, spec in raw.items():
         key = f"materials.{name}"
-        spec = _table(ctx, key, spec, _MATERIAL_KEYS, _MATERIAL_REQUIRED)
-        values = {k: _number(ctx, f"{key}.{k}", spec[k]) for k in _MATERIAL_KEYS if k in spec}
+        spec = _table(ctx, key, spec, _MATERIALS)
+        # Only the keys given: the others take Material's defaults (its checks name the key).
+        values = {k: _get(ctx, spec, _MATERIALS, k, key) for k in _MATERIALS.names if k in spec}
         try:
             Material(**values)
         except ValueError as error:
@@ -328,15 +366,13 @@ def _materials(ctx: SceneContext, raw: Any) -> dict:
     return out
 
 
+_PHYSICS = table("physics")
+
+
 def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
-    spec = _table(ctx, "physics", raw, ("model", "rolling_model", "gravity", "types",
-                                        "wall_material", "max_overlap", "frozen_types"))
-    out: dict[str, Any] = {
-        "model": _string(ctx, "physics.model", spec.get("model", "hertz"), tuple(MODELS)),
-        "rolling_model": _string(ctx, "physics.rolling_model",
-                                 spec.get("rolling_model", "epsd2"), tuple(ROLLING_MODELS)),
-        "gravity": _vector(ctx, "physics.gravity", spec.get("gravity", [0.0, 0.0, -9.81])),
-    }
+    spec = _table(ctx, "physics", raw, _PHYSICS)
+    out: dict[str, Any] = {name: _get(ctx, spec, _PHYSICS, name)
+                           for name in ("model", "rolling_model", "gravity")}
     names = tuple(materials)
     if "types" in spec:
         types = spec["types"]
@@ -353,20 +389,17 @@ def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
     if "wall_material" in spec:
         out["wall_material"] = _string(ctx, "physics.wall_material", spec["wall_material"],
                                        names)
-    frozen = spec.get("frozen_types", [])
+    frozen = spec.get("frozen_types", _PHYSICS["frozen_types"].default)
     if not isinstance(frozen, list):
         raise ctx.error("physics.frozen_types", f"expected a list of type indices, got "
                                                 f"{frozen!r}")
-    out["frozen_types"] = [_integer(ctx, f"physics.frozen_types[{k}]", t, minimum=0)
+    out["frozen_types"] = [_integer(ctx, f"physics.frozen_types[{k}]", t, ">= 0")
                            for k, t in enumerate(frozen)]
     for k, t in enumerate(out["frozen_types"]):
         if t >= len(out["types"]):
             raise ctx.error(f"physics.frozen_types[{k}]", f"type {t} is not an index into "
                             f"physics.types {out['types']}")
-    max_overlap = _number(ctx, "physics.max_overlap", spec.get("max_overlap", 0.25))
-    if not 0.0 < max_overlap < 1.0:
-        raise ctx.error("physics.max_overlap", f"must lie in (0, 1), got {max_overlap!r}")
-    out["max_overlap"] = max_overlap
+    out["max_overlap"] = _get(ctx, spec, _PHYSICS, "max_overlap")
     needed = {"linear": ("normal_stiffness", "tangential_stiffness"),
               "hooke": ("normal_stiffness", "normal_damping")}.get(out["model"], ())
     used = set(out["types"]) | ({out["wall_material"]} if "wall_material" in out else set())
@@ -378,69 +411,69 @@ def _physics(ctx: SceneContext, raw: Any, materials: dict) -> dict:
     return out
 
 
+_GRID = table("grid")
+
+
 def _grid(ctx: SceneContext, raw: Any) -> dict:
-    spec = _table(ctx, "grid", raw, ("kind", "cell_size", "skin", "reorder_every"))
-    return {"kind": _string(ctx, "grid.kind", spec.get("kind", "center"), tuple(GRIDS)),
-            "cell_size": _auto_or_number(ctx, "grid.cell_size", spec.get("cell_size", "auto"),
-                                         positive=True),
-            "skin": _auto_or_number(ctx, "grid.skin", spec.get("skin", "auto"),
-                                    nonnegative=True),
-            "reorder_every": _integer(ctx, "grid.reorder_every", spec.get("reorder_every", 20),
-                                      minimum=0)}
+    spec = _table(ctx, "grid", raw, _GRID)
+    return {name: _get(ctx, spec, _GRID, name) for name in _GRID.names}
+
+
+_RUN = table("run")
 
 
 def _run(ctx: SceneContext, raw: Any) -> dict:
-    spec = _table(ctx, "run", raw, ("steps", "time", "dt", "threads"))
+    spec = _table(ctx, "run", raw, _RUN)
     if ("steps" in spec) == ("time" in spec):
         raise ctx.error("run", "give exactly one of run.steps (number of steps) and run.time "
                                "(simulated seconds)")
     out: dict[str, Any] = {}
-    if "steps" in spec:
-        out["steps"] = _integer(ctx, "run.steps", spec["steps"], minimum=0)
-    else:
-        out["time"] = _number(ctx, "run.time", spec["time"], positive=True)
-    out["dt"] = _auto_or_number(ctx, "run.dt", spec.get("dt", "auto"), positive=True)
-    out["threads"] = _integer(ctx, "run.threads", spec.get("threads", 0), minimum=0)
+    length = "steps" if "steps" in spec else "time"
+    out[length] = _get(ctx, spec, _RUN, length)
+    out["dt"] = _get(ctx, spec, _RUN, "dt")
+    out["threads"] = _get(ctx, spec, _RUN, "threads")
     return out
 
 
-def _interval(ctx: SceneContext, key: str, raw: Any, extra: tuple[str, ...] = ()) -> dict:
-    spec = _table(ctx, key, raw, ("every", "interval") + extra)
+def _interval(ctx: SceneContext, key: str, raw: Any) -> dict:
+    schema = table(key)
+    spec = _table(ctx, key, raw, schema)
     if ("every" in spec) == ("interval" in spec):
         raise ctx.error(key, f"give exactly one of {key}.every (steps) and {key}.interval "
                              f"(simulated seconds)")
-    if "every" in spec:
-        return {"every": _integer(ctx, f"{key}.every", spec["every"], minimum=1)}
-    return {"interval": _number(ctx, f"{key}.interval", spec["interval"], positive=True)}
+    name = "every" if "every" in spec else "interval"
+    out = {name: _get(ctx, spec, schema, name)}
+    for name in schema.names[2:]:  # the stream's own keys (output.vtk.contacts)
+        out[name] = _get(ctx, spec, schema, name)
+    return out
+
+
+_OUTPUT = table("output")
 
 
 def _output(ctx: SceneContext, raw: Any) -> dict:
-    spec = _table(ctx, "output", raw, ("directory",) + _OUTPUT_STREAMS)
+    spec = _table(ctx, "output", raw, _OUTPUT)
     stem = ctx.path.stem if ctx.path is not None else "scene"
     out: dict[str, Any] = {"directory": _string(ctx, "output.directory",
                                                 spec.get("directory", f"{stem}-out"))}
     if not out["directory"].strip():  # "" would be the current folder, unannounced
         raise ctx.error("output.directory", 'must name a folder (use "." for the current '
                                             'folder), got an empty string')
-    if "vtk" in spec:
-        vtk = _interval(ctx, "output.vtk", spec["vtk"], ("contacts",))
-        contacts = spec["vtk"].get("contacts", False)
-        if not isinstance(contacts, bool):
-            raise ctx.error("output.vtk.contacts", f"expected a boolean, got {contacts!r}")
-        vtk["contacts"] = contacts
-        out["vtk"] = vtk
-    if "log" in spec:
-        out["log"] = _interval(ctx, "output.log", spec["log"])
-    if "checkpoint" in spec:
-        out["checkpoint"] = _interval(ctx, "output.checkpoint", spec["checkpoint"])
+    for stream in _OUTPUT.names[1:]:
+        if stream in spec:
+            out[stream] = _interval(ctx, f"output.{stream}", spec[stream])
     return out
 
 
-def _region(ctx: SceneContext, key: str, raw: Any, error_key: str | None = None) -> dict:
+def _region(ctx: SceneContext, key: str, raw: Any, schema: Table,
+            error_key: str | None = None) -> dict:
     """A ``{ lo = [..], hi = [..] }`` table, ``lo < hi``."""
-    spec = _table(ctx, key, raw, ("lo", "hi"), ("lo", "hi"))
+    spec = _table(ctx, key, raw, schema)
     lo, hi = _corners(ctx, key, spec, error_key or f"{key}.hi")
     return {"lo": lo, "hi": hi}
+
+
+_INSERTIONS = table("insertions")
 
 
 def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
@@ -450,11 +483,12 @@ def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
     out = []
     for k, item in enumerate(raw):
         key = f"insertions[{k}]"
-        spec = dict(_table(ctx, key, item, _INSERTION_KEYS, ("region", "radius")))
-        spec["region"] = _region(ctx, f"{key}.region", spec["region"])
+        spec = dict(_table(ctx, key, item, _INSERTIONS))
+        spec["region"] = _region(ctx, f"{key}.region", spec["region"],
+                                 table("insertions.region"))
         if isinstance(spec["radius"], dict):
-            _table(ctx, f"{key}.radius", spec["radius"], ("distribution", "min", "max"),
-                   ("min", "max"))
+            _table(ctx, f"{key}.radius", spec["radius"], table("insertions.radius"))
+        # The values themselves are the Insertion's to check (its messages name the key).
         try:
             insertion = insertion_from_spec(spec)
         except (TypeError, ValueError) as error:
@@ -486,8 +520,8 @@ def _outlets(ctx: SceneContext, raw: Any) -> list[dict]:
     out = []
     for k, item in enumerate(raw):
         key = f"outlets[{k}]"
-        spec = dict(_table(ctx, key, item, ("region", "name"), ("region",)))
-        spec["region"] = _region(ctx, f"{key}.region", spec["region"])
+        spec = dict(_table(ctx, key, item, table("outlets")))
+        spec["region"] = _region(ctx, f"{key}.region", spec["region"], table("outlets.region"))
         try:
             outlet_from_spec(spec)
         except ValueError as error:
@@ -502,59 +536,46 @@ def outlet_from_spec(spec: dict) -> Outlet:
 
 
 # ---- [[meshes]] ----------------------------------------------------------------------------
-_MESH_KEYS = ("file", "shape", "params", "scale", "name", "material", "move", "rotate",
-              "merge_tolerance")
-#: Generated shapes: name -> (function name in grainsim.mesh, allowed params, required params).
-MESH_SHAPES = {
-    "cylinder": ("cylinder", ("radius", "length", "segments", "rings", "center", "axis",
-                              "closed"), ("radius", "length")),
-    "funnel": ("funnel", ("top_radius", "orifice_radius", "height", "segments", "rings",
-                          "wall_height", "orifice_z", "center"),
-               ("top_radius", "orifice_radius", "height")),
-    "plate_with_hole": ("plate_with_hole", ("size", "hole", "center", "hole_center"),
-                        ("size", "hole")),
-}
+_MESHES = table("meshes")
+_ROTATE = table("meshes.rotate")
 
 
 def _meshes(ctx: SceneContext, raw: Any, materials: dict) -> list[dict]:
     """``[[meshes]]`` tables, checked by building each :class:`grainsim.Mesh`."""
     if not isinstance(raw, list):
         raise ctx.error("meshes", "expected an array of tables ([[meshes]])")
+    shapes = _MESHES["shape"].choices
     out = []
     for k, item in enumerate(raw):
         key = f"meshes[{k}]"
-        spec = dict(_table(ctx, key, item, _MESH_KEYS))
+        spec = dict(_table(ctx, key, item, _MESHES))
         if ("file" in spec) == ("shape" in spec):
             raise ctx.error(key, "give exactly one of file (an STL or other surface file) "
-                                 f"and shape (one of {list(MESH_SHAPES)})")
+                                 f"and shape (one of {list(shapes)})")
         if "file" in spec:
             if "params" in spec:
                 raise ctx.error(f"{key}.params", "params belong to a generated shape")
-            name = _string(ctx, f"{key}.file", spec["file"])
+            name = _get(ctx, spec, _MESHES, "file", key)
             base = ctx.path.parent if ctx.path is not None else Path.cwd()
             spec["file"] = str((base / name).resolve())
         else:
-            shape = _string(ctx, f"{key}.shape", spec["shape"], tuple(MESH_SHAPES))
-            _, allowed, required = MESH_SHAPES[shape]
-            spec["params"] = dict(_table(ctx, f"{key}.params", spec.get("params", {}), allowed,
-                                         required))
+            shape = _get(ctx, spec, _MESHES, "shape", key)
+            # The values are the shape function's to check; the keys are the schema's.
+            spec["params"] = dict(_table(ctx, f"{key}.params", spec.get("params", {}),
+                                         mesh_params_table(shape)))
             if "scale" in spec:
                 raise ctx.error(f"{key}.scale", "scale applies to a mesh file")
         if "scale" in spec:
-            spec["scale"] = _number(ctx, f"{key}.scale", spec["scale"], positive=True)
+            spec["scale"] = _get(ctx, spec, _MESHES, "scale", key)
         if "material" in spec:
             spec["material"] = _string(ctx, f"{key}.material", spec["material"],
                                        tuple(materials))
         if "move" in spec:
-            spec["move"] = _vector(ctx, f"{key}.move", spec["move"])
+            spec["move"] = _get(ctx, spec, _MESHES, "move", key)
         if "rotate" in spec:
-            rot = _table(ctx, f"{key}.rotate", spec["rotate"],
-                         ("point", "axis", "angular_velocity"),
-                         ("point", "axis", "angular_velocity"))
-            spec["rotate"] = {"point": _vector(ctx, f"{key}.rotate.point", rot["point"]),
-                              "axis": _vector(ctx, f"{key}.rotate.axis", rot["axis"]),
-                              "angular_velocity": _number(ctx, f"{key}.rotate.angular_velocity",
-                                                          rot["angular_velocity"])}
+            rot = _table(ctx, f"{key}.rotate", spec["rotate"], _ROTATE)
+            spec["rotate"] = {name: _get(ctx, rot, _ROTATE, name, f"{key}.rotate")
+                              for name in _ROTATE.names}
         if "name" not in spec:
             spec["name"] = f"mesh{k}"
         try:
@@ -578,7 +599,7 @@ def mesh_from_spec(spec: dict, materials: dict) -> Mesh:
         mesh = Mesh.from_file(spec["file"], scale=spec.get("scale", 1.0), name=spec["name"],
                               material=material, merge_tolerance=tolerance)
     else:
-        make = getattr(shapes, MESH_SHAPES[spec["shape"]][0])
+        make = getattr(shapes, MESH_SHAPE_FUNCTIONS[spec["shape"]])
         mesh = make(**spec["params"], name=spec["name"], material=material)
     if "move" in spec:
         mesh = mesh.translating(spec["move"])
@@ -611,7 +632,8 @@ def validate_config(ctx: SceneContext, raw: dict) -> dict:
     SceneError
         At the first problem.
     """
-    _table(ctx, "", raw, _TABLES, ("box", "particles", "materials", "run"))
+    tables = top_level_tables()
+    _keys(ctx, "", raw, tuple(t.name for t in tables), tuple(t.name for t in tables if t.required))
     box = _box(ctx, raw["box"])
     materials = _materials(ctx, raw["materials"])
     physics = _physics(ctx, raw.get("physics", {}), materials)
