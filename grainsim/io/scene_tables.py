@@ -376,18 +376,19 @@ SCHEMA: tuple[Table, ...] = (
               "continues to the bit.", ""),
     Table("insertions", "A region that inserts particles during the run "
           "(:class:`grainsim.Insertion`), any number.", (
-              Key("region", "table", "Where particles are inserted, ``{ lo, hi }``.",
-                  unit="m", required=True),
+              Key("region", "table", "Where centres are placed, ``{ lo, hi }``; clipped "
+                  "to the box.", unit="m", required=True),
               Key("rate", "number", "Particles per second.", unit="1/s", bound="> 0"),
               Key("mass_rate", "number", "Mass per second.", unit="kg/s", bound="> 0"),
               Key("count", "integer", "Stop after this many particles.", bound=">= 1"),
-              Key("mass", "number", "Stop after this mass.", unit="kg", bound="> 0"),
+              Key("mass", "number", "Stop after this mass; the last batch may end one "
+                  "particle short of it rather than exceed it.", unit="kg", bound="> 0"),
               Key("radius", "number or table", "The radius of every particle, or an "
                   "``[insertions.radius]`` table.", unit="m", bound="> 0", required=True),
               Key("velocity", "vector", "Velocity of the inserted particles.",
                   default=[0.0, 0.0, 0.0], unit="m/s"),
-              Key("velocity_spread", "number", "Uniform random spread added to each "
-                  "velocity component, ± this.", default=0.0, unit="m/s", bound=">= 0"),
+              Key("velocity_spread", "number", "Standard deviation of a Gaussian added to "
+                  "each velocity component.", default=0.0, unit="m/s", bound=">= 0"),
               Key("type", "integer", "Type of the inserted particles (not a frozen one).",
                   default=0, bound=">= 0"),
               Key("start", "number", "Time of the first batch.", default=0.0, unit="s",
@@ -395,20 +396,24 @@ SCHEMA: tuple[Table, ...] = (
               Key("stop", "number", "No batch after this time, > ``start``.", unit="s"),
               Key("every", "integer", "Steps between two batches.", default=100,
                   bound=">= 1"),
-              Key("seed", "integer", "Seed of the radii, positions and velocity spread.",
-                  default=0, bound=">= 0"),
-              Key("attempts", "integer", "Placement attempts per particle before a batch "
-                  "gives up on it.", default=50, bound=">= 1"),
-              Key("name", "string", "Its name in the log and summary."),
+              Key("seed", "integer", "Seed of the random placement (batch ``b`` draws "
+                  "from ``default_rng([seed, b])``).", default=0, bound=">= 0"),
+              Key("attempts", "integer", "Random tries per particle and batch before it "
+                  "counts as missed (and stays due).", default=50, bound=">= 1"),
+              Key("name", "string", "Its name in the log columns.",
+                  default_text='``"insertion<k>"``'),
           ), array=True, notes="Give exactly one of ``rate`` and ``mass_rate``."),
     _region("insertions.region", "Where an insertion places particles."),
     Table("insertions.radius", "A distribution of inserted radii (the table form of "
           "``radius``).", _radius_keys(large_fraction=False)),
     Table("outlets", "A region that removes the particles entering it "
           "(:class:`grainsim.Outlet`), any number.", (
-              Key("region", "table", "The removing region, ``{ lo, hi }``.", unit="m",
+              Key("region", "table", "The removing region, ``{ lo, hi }``, closed (a "
+                  "centre on a face is inside); it may extend beyond the box.", unit="m",
                   required=True),
-              Key("name", "string", "Its name in the log and summary."),
+              Key("name", "string", "Its name in the log columns and "
+                  ":meth:`grainsim.Simulation.removed` (letters, digits, ``_``, ``-``).",
+                  default_text='``"outlet<k>"``'),
           ), array=True),
     _region("outlets.region", "The region of an outlet."),
     Table("meshes", "A triangle-mesh wall (:class:`grainsim.Mesh`, :doc:`/guides/meshes`), "
@@ -421,7 +426,8 @@ SCHEMA: tuple[Table, ...] = (
                   default_text="{} (the shape's required ones must be given)"),
               Key("scale", "number", "Factor on a file's coordinates (e.g. 1e-3 for mm).",
                   default_text="1.0", bound="> 0"),
-              Key("name", "string", "Its name in ``mesh_forces()``, the log and summary.",
+              Key("name", "string", "Its name in ``mesh_forces()``, log columns and VTK "
+                  "file names.",
                   default_text='``"mesh<k>"`` (k: its index)'),
               Key("material", "string", _MATERIAL_NAME, default_text="the walls'"),
               Key("move", "vector", "Constant translation velocity.", unit="m/s"),
