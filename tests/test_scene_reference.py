@@ -438,3 +438,16 @@ def test_every_key_an_example_uses_has_its_row_in_the_reference(example):
             assert (titles[table_id], key) in rows, (example, table_id, key)
             used += 1
     assert used >= 10  # the walk reached the example's tables
+
+
+def test_the_scene_guides_toml_snippets_are_valid_scenes():
+    """The TOML blocks of docs/guides/scenes.rst (materials and physics; a periodic box)."""
+    guide = (ROOT / "docs" / "guides" / "scenes.rst").read_text()
+    blocks = re.findall(r"\.\. code-block:: toml\n\n((?:   .*\n|\n)+)", guide)
+    materials, box = ("\n".join(line[3:] for line in b.splitlines()) for b in blocks)
+    scene = validate_config(SceneContext(None), tomllib.loads(
+        box + "\n[particles]\ncount = 10\nradius = 1.0e-3\n" + materials
+        + "\n[run]\nsteps = 1\n"))
+    assert scene["box"]["periodic"] == ["x", "y"] and scene["box"]["walls"] == ["z-"]
+    assert scene["physics"]["types"] == ["glass", "steel"]
+    assert scene["physics"]["frozen_types"] == [1]
