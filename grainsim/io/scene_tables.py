@@ -21,9 +21,9 @@ from ..contact import GRIDS
 from ..packing import DISTRIBUTIONS
 from ..physics import FACES, MODELS, ROLLING_MODELS
 
-__all__ = ["DEFAULT_GAP", "DEFAULT_LARGE_FRACTION", "DEFAULT_LOG_ROWS", "MESH_SHAPE_FUNCTIONS",
-           "NO_DEFAULT", "SCHEMA", "Key", "Table", "mesh_params_table", "reference_rst",
-           "table", "top_level_tables"]
+__all__ = ["BOUNDS", "DEFAULT_GAP", "DEFAULT_LARGE_FRACTION", "DEFAULT_LOG_ROWS",
+           "MESH_SHAPE_FUNCTIONS", "NO_DEFAULT", "SCHEMA", "TYPES", "Key", "Table",
+           "mesh_params_table", "reference_rst", "table", "top_level_tables"]
 
 #: Rows of the CSV log over a run when ``[output.log]`` is not given.
 DEFAULT_LOG_ROWS = 100
@@ -501,8 +501,8 @@ def _default_text(key: Key) -> str:
     return "none"
 
 
-def _cell(text: str) -> list[str]:
-    return [text] if text else ["\\ "]  # an empty cell of a list-table needs content
+def _cell(text: str) -> str:
+    return text or "\\ "  # an empty cell of a list-table needs content (an escaped space)
 
 
 def reference_rst(section: str = "-", subsection: str = "~") -> str:
@@ -539,6 +539,6 @@ def reference_rst(section: str = "-", subsection: str = "~") -> str:
             cells = [f"``{key.name}``", _type_text(key), _default_text(key), key.unit,
                      key.meaning]
             for k, cell in enumerate(cells):
-                out.append(("   * - " if k == 0 else "     - ") + _cell(cell)[0])
+                out.append(("   * - " if k == 0 else "     - ") + _cell(cell))
         out.append("")
     return "\n".join(out)
