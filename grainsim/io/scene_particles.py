@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..packing import dense_packing, random_radii
+from ..packing import dense_packing, poured_packing, random_radii
 from ..scenes import lattice_shape, separated_lattice
 from .errors import SceneError
 from .particles_file import ParticleData, load_particles
@@ -29,7 +29,8 @@ def generate_particles(spec: dict, ctx: SceneContext | None = None) -> ParticleD
     jitter (:func:`grainsim.scenes.separated_lattice`) and random centres from
     ``numpy.random.default_rng(seed + 1)``; a dense packing is
     :func:`grainsim.packing.dense_packing` of the region, every face a wall,
-    with seed ``seed + 1``.
+    and a poured bed :func:`grainsim.packing.poured_packing` into the region,
+    both with seed ``seed + 1``.
 
     Parameters
     ----------
@@ -64,15 +65,16 @@ def generate_particles(spec: dict, ctx: SceneContext | None = None) -> ParticleD
     if spec["arrangement"] == "lattice":
         shape = lattice_shape(hi - lo, r_max, spec["gap"])
         positions = separated_lattice(lo, shape, r_max, spec["gap"], rng, count)
-    elif spec["arrangement"] == "dense":
+    elif spec["arrangement"] in ("dense", "poured"):
+        pack = dense_packing if spec["arrangement"] == "dense" else poured_packing
         try:
-            positions = dense_packing(radii, (lo, hi), seed=seed + 1)
+            positions = pack(radii, (lo, hi), seed=seed + 1)
         except ValueError as error:
             if ctx is None:
                 raise
             raise ctx.error("particles.arrangement",
-                            f"no dense packing of {count} particles in the region "
-                            f"lo={spec['region']['lo']} hi={spec['region']['hi']}: "
+                            f"no {spec['arrangement']} packing of {count} particles in the "
+                            f"region lo={spec['region']['lo']} hi={spec['region']['hi']}: "
                             f"{error}") from None
     else:
         positions = rng.uniform(lo + r_max, hi - r_max, size=(count, 3))

@@ -282,7 +282,11 @@ SCHEMA: tuple[Table, ...] = (
             "region (:func:`grainsim.packing.dense_packing`, every face of the region a "
             "wall), no two spheres overlapping by more than 0.005 of the smaller radius: "
             "size the region for the solid fraction wanted (up to about 0.6 for equal "
-            "spheres).", default="lattice", choices=("lattice", "random", "dense")),
+            'spheres); ``"poured"``: the bed a pour under gravity leaves on the region\'s '
+            "floor (:func:`grainsim.packing.poured_packing`: dropped one at a time, each "
+            "resting on three others or the region's side walls or floor, contacts at an "
+            "overlap of 0.0025 of the smaller radius; the region must be tall enough).",
+            default="lattice", choices=("lattice", "random", "dense", "poured")),
         Key("gap", "number", 'Lattice gap (``"lattice"`` only).', default=DEFAULT_GAP,
             bound="> 0"),
         Key("seed", "integer", "Seed of the radii and positions.", default=0, bound=">= 0"),
