@@ -259,6 +259,15 @@ def _relax(x, prev, r, s, start, partner, lo, hi, wall_lo, wall_hi, momentum, ma
 
 
 # ---- validation ------------------------------------------------------------------------
+def validate_seed_and_tolerance(seed: Any, max_overlap: Any) -> None:
+    """A packer's ``seed`` (an integer >= 0) and ``max_overlap`` (a number in (0, 1))."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if isinstance(max_overlap, bool) or not isinstance(max_overlap, (int, float, np.floating)) \
+            or not 0.0 < max_overlap < 1.0:
+        raise ValueError(f"max_overlap must be a number in (0, 1), got {max_overlap!r}")
+
+
 def _validate(radii: Any, box: Any, walls: Iterable[str], seed: Any, max_overlap: Any,
               max_iterations: Any, grid: Any) -> tuple[np.ndarray, Box]:
     r = np.asarray(radii)
@@ -269,11 +278,7 @@ def _validate(radii: Any, box: Any, walls: Iterable[str], seed: Any, max_overlap
     if max(np.abs(b.lo).max(), np.abs(b.hi).max()) > MAX_MAGNITUDE:
         raise ValueError(f"box corners must be at most {MAX_MAGNITUDE:g} in magnitude, got "
                          f"lo={b.lo.tolist()} hi={b.hi.tolist()}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if isinstance(max_overlap, bool) or not isinstance(max_overlap, (int, float, np.floating)) \
-            or not 0.0 < max_overlap < 1.0:
-        raise ValueError(f"max_overlap must be a number in (0, 1), got {max_overlap!r}")
+    validate_seed_and_tolerance(seed, max_overlap)
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) \
             or max_iterations < 1:
         raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")

@@ -52,6 +52,7 @@ from numba import njit
 
 from .contact import find_contacts
 from .contact.validation import MAX_MAGNITUDE, validate_particles
+from .packing_dense import validate_seed_and_tolerance
 
 __all__ = ["poured_packing", "MAX_EVENTS", "HEIGHT_MAP_CELLS", "DENSE_CELLS"]
 
@@ -423,6 +424,16 @@ def _choose(touching, n_touch, p, pos, rad, lo, hi, ri, tolerance, spin, active,
     return best_n
 
 
+@njit(cache=True, inline="always")
+def _footprint(p, ri, lo, hcell, hdims):
+    """Height-map cells under the square footprint of a sphere at ``p``: x0, x1, y0, y1."""
+    x0 = max(int(math.floor((p[0] - ri - lo[0]) / hcell[0])), 0)
+    x1 = min(int(math.floor((p[0] + ri - lo[0]) / hcell[0])), hdims[0] - 1)
+    y0 = max(int(math.floor((p[1] - ri - lo[1]) / hcell[1])), 0)
+    y1 = min(int(math.floor((p[1] + ri - lo[1]) / hcell[1])), hdims[1] - 1)
+    return x0, x1, y0, y1
+
+
 @njit(cache=True)
 def _pour(rad, lo, hi, drop, azimuth, tolerance, cell, dims, keys, head, next_entry,
           entry_sphere, hmap, hcell, hdims, pos):
@@ -452,10 +463,7 @@ def _pour(rad, lo, hi, drop, azimuth, tolerance, cell, dims, keys, head, next_en
         p[0] = lo[0] + ri + drop[i, 0] * (hi[0] - lo[0] - 2.0 * ri)
         p[1] = lo[1] + ri + drop[i, 1] * (hi[1] - lo[1] - 2.0 * ri)
         # Enter just above the bed's top under the sphere's footprint.
-        hx0 = max(int(math.floor((p[0] - ri - lo[0]) / hcell[0])), 0)
-        hx1 = min(int(math.floor((p[0] + ri - lo[0]) / hcell[0])), hdims[0] - 1)
-        hy0 = max(int(math.floor((p[1] - ri - lo[1]) / hcell[1])), 0)
-        hy1 = min(int(math.floor((p[1] + ri - lo[1]) / hcell[1])), hdims[1] - 1)
+        hx0, hx1, hy0, hy1 = _footprint(p, ri, lo, hcell, hdims)
         z_top = lo[2]
         for hy in range(hy0, hy1 + 1):
             for hx in range(hx0, hx1 + 1):
@@ -539,10 +547,7 @@ def _pour(rad, lo, hi, drop, azimuth, tolerance, cell, dims, keys, head, next_en
             pos[i, c] = p[c]
         n_entries = _insert(i, pos, rad, lo, cell, dims, keys, head, next_entry, entry_sphere,
                             n_entries)
-        hx0 = max(int(math.floor((p[0] - ri - lo[0]) / hcell[0])), 0)
-        hx1 = min(int(math.floor((p[0] + ri - lo[0]) / hcell[0])), hdims[0] - 1)
-        hy0 = max(int(math.floor((p[1] - ri - lo[1]) / hcell[1])), 0)
-        hy1 = min(int(math.floor((p[1] + ri - lo[1]) / hcell[1])), hdims[1] - 1)
+        hx0, hx1, hy0, hy1 = _footprint(p, ri, lo, hcell, hdims)
         for hy in range(hy0, hy1 + 1):
             for hx in range(hx0, hx1 + 1):
                 hmap[hx, hy] = max(hmap[hx, hy], p[2] + ri)
@@ -622,11 +627,7 @@ def poured_packing(radii: Any, box: Any, *, seed: int = 0, max_overlap: float = 
                          f"hi={hi.tolist()}")
     if max(np.abs(lo).max(), np.abs(hi).max()) > MAX_MAGNITUDE:
         raise ValueError(f"box corners must be at most {MAX_MAGNITUDE:g} in magnitude")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if isinstance(max_overlap, bool) or not isinstance(max_overlap, (int, float, np.floating)) \
-            or not 0.0 < max_overlap < 1.0:
-        raise ValueError(f"max_overlap must be a number in (0, 1), got {max_overlap!r}")
+    validate_seed_and_tolerance(seed, max_overlap)
     n = r.shape[0]
     stats: dict[str, Any] = {"contacts_per_particle": 0.0, "without_contact": 0,
                              "height": float(lo[2]), "solid_fraction": 0.0,
