@@ -45,6 +45,10 @@ DEFAULT_SOLID_FRACTION = {"settle": 0.2, "detect": 0.5}
 #: the default sweep), which is no granular bed, so by default it runs the
 #: ``ratio`` reading only (``readings=("ratio", "box")`` runs both).
 DEFAULT_READINGS = {"settle": ("ratio",), "detect": READINGS}
+#: Particles per case by default.  A poured bed costs about 1 µs per particle-step
+#: and up to 40 µs on the 1-Particle:1-Cell grid at rmax/rmin 50 (volume): the
+#: default sweep at 30,000 takes about 2 minutes on 2 cores, at 100,000 about 8.
+DEFAULT_N = 30_000
 #: Highest solid fraction of the box for the settle scene: its poured bed must fit.
 MAX_SETTLE_SOLID_FRACTION = 0.4
 #: Largest overlap of the settle scene's start, as a fraction of the smaller radius.
@@ -68,7 +72,7 @@ class SweepOptions:
 
     rmin: tuple[float, ...] = (0.02e-3, 0.05e-3, 0.2e-3, 1e-3)
     rmax: tuple[float, ...] = (0.5e-3, 1e-3)
-    n: int = 100_000
+    n: int = DEFAULT_N
     steps: int = 5
     repeats: int = 3
     distributions: tuple[str, ...] = ("uniform", "volume")
