@@ -34,6 +34,7 @@ only when the step is sound, so when a step fails (non-finite values, or an over
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 import time
@@ -45,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from .contact import find_contacts
-from .contact.find import validate_grid
+from .contact.find import DEVICES, validate_grid
 from .contact.layout import cell_keys_active
 from .contact.periodic import periodic_reach_check, validate_periodic, wrap_positions
 from .contact.touch import touching
@@ -248,6 +249,37 @@ def _without_frozen_pairs(pairs: np.ndarray, frozen: np.ndarray,
     return tuple(a[~both] for a in arrays)
 
 
+#: Grids whose pair search runs on the GPU (as :data:`grainsim.gpu.search.DEVICE_GRIDS`,
+#: which needs numba-cuda to import).
+_CUDA_GRIDS = ("center", "overlap")
+
+
+def _cuda_refusal(grid: str, outlets: Sequence[Any], insertions: Sequence[Any],
+                  meshes: Sequence[Any]) -> str:
+    """Why ``device="cuda"`` cannot run this configuration ("" when it can)."""
+    for feature, present in (("meshes", bool(meshes)), ("insertions", bool(insertions)),
+                             ("outlets", bool(outlets))):
+        if present:
+            return (f'{feature} do not run on the GPU yet (device="cuda"); use '
+                    f'device="cpu"')
+    if grid not in _CUDA_GRIDS:
+        return (f'grid={grid!r} does not run on the GPU yet: device="cuda" supports '
+                f'grid={" or ".join(repr(g) for g in _CUDA_GRIDS)}')
+    return ""
+
+
+def _on_host(method: Callable[..., Any]) -> Callable[..., Any]:
+    """A reader of the state: with ``device="cuda"`` the device's state comes to the host
+    first (once per state; nothing crosses while the host copy is current)."""
+    @functools.wraps(method)
+    def reader(self: Simulation, *args: Any, **kwargs: Any) -> Any:
+        if self._host_stale:
+            self._sync_host()
+        return method(self, *args, **kwargs)
+
+    return reader
+
+
 def _grown(array: np.ndarray, rows: int) -> np.ndarray:
     """``array`` extended to ``rows`` rows (new rows uninitialised), sharing its buffer.
 
@@ -381,6 +413,15 @@ class Simulation:
         Threads the kernels use during :meth:`run`.  Default: Numba's current
         setting (``numba.set_num_threads``), or 1 below :data:`SERIAL_BELOW`
         particles.  Results are bit-identical with any thread count.
+    device : {"cpu", "cuda"}
+        Where the steps run.  ``"cuda"``: on an NVIDIA GPU
+        (:class:`grainsim.gpu.step.DeviceStep`), bit for bit the CPU's
+        results; the state stays in GPU memory across steps and
+        :meth:`run` calls, and comes to the host only when read (the
+        properties, :meth:`state_dict`, observables, writers, checkpoints).
+        The initial forces (before the first step) are computed on the CPU.
+        Not with meshes, insertions, outlets or grids other than ``"center"``
+        and ``"overlap"`` (``NotImplementedError``).  Default ``"cpu"``.
 
     Notes
     -----
@@ -393,6 +434,11 @@ class Simulation:
     ------
     ValueError
         On any bad input, naming it, before any work is done.
+    NotImplementedError
+        With ``device="cuda"``, naming a feature that does not run on the GPU.
+    grainsim.gpu.CudaUnavailableError
+        With ``device="cuda"`` on a machine without numba-cuda, a CUDA driver or
+        a GPU (naming which), before any work is done.
     """
 
     def __init__(self, positions: Any, radii: Any, *, velocities: Any = None,
@@ -407,7 +453,7 @@ class Simulation:
                  max_overlap: float = DEFAULT_MAX_OVERLAP,
                  reorder_every: int = DEFAULT_REORDER_EVERY, threads: int | None = None,
                  outlets: Sequence[Outlet] = (), insertions: Sequence[Insertion] = (),
-                 meshes: Sequence[Mesh] = ()) -> None:
+                 meshes: Sequence[Mesh] = (), device: str = "cpu") -> None:
         self._construct(positions, radii, velocities=velocities,
                         angular_velocities=angular_velocities, box=box, walls=walls,
                         periodic=periodic, material=material, types=types, frozen=frozen,
@@ -415,7 +461,8 @@ class Simulation:
                         rolling_model=rolling_model, grid=grid,
                         cell_size=cell_size, skin=skin, dt=dt, gravity=gravity,
                         max_overlap=max_overlap, reorder_every=reorder_every, threads=threads,
-                        outlets=outlets, insertions=insertions, meshes=meshes)
+                        outlets=outlets, insertions=insertions, meshes=meshes,
+                        device=device)
         self._check_placement()
         for insertion in self._insertions:  # batches due at the start (start=0)
             self._run_insertion(insertion)
@@ -423,9 +470,11 @@ class Simulation:
     def _construct(self, positions, radii, *, velocities, angular_velocities, box, walls,
                    periodic, material, types, frozen, wall_material, model, rolling_model,
                    grid, cell_size, skin, dt, gravity, max_overlap, reorder_every, threads,
-                   outlets, insertions, meshes=()) -> None:
+                   outlets, insertions, meshes=(), device="cpu") -> None:
         """Validate everything, then set up the state at step 0 (no placement checks)."""
         # ---- validation: everything before any work --------------------------------
+        if not isinstance(device, str) or device not in DEVICES:
+            raise ValueError(f"unknown device {device!r}; choose one of {list(DEVICES)}")
         if not isinstance(model, str) or model not in MODELS:
             raise ValueError(f"unknown model {model!r}; choose one of {sorted(MODELS)}")
         validate_grid(grid)
@@ -497,6 +546,13 @@ class Simulation:
         self.threads = validate_threads(threads)
         cell_size = validate_cell_size(cell_size)
         outlets = self._as_list(outlets, Outlet, "outlets")
+        if device == "cuda":
+            refused = _cuda_refusal(grid, outlets, insertions, meshes)
+            if refused:
+                raise NotImplementedError(refused)
+            from .gpu.availability import require_cuda
+
+            require_cuda('Simulation(device="cuda")')
 
         self._densities = np.array([m.density for m in materials])
         mass = sphere_mass(r, self._densities[type_of])
@@ -508,6 +564,11 @@ class Simulation:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
 
+        self.device = device
+        # device="cuda": the DeviceStep holding the state, and whether the host's
+        # copy is behind it (the readers decorated @_on_host download it first).
+        self._device: Any = None
+        self._host_stale = False
         self.model = model
         self.grid = grid
         self.cell_size = cell_size
@@ -731,6 +792,7 @@ class Simulation:
                 "insertions": [Insertion(**i.config()) for i in self._insertions],
                 "meshes": list(self._meshes.meshes)}
 
+    @_on_host
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
 
@@ -896,6 +958,8 @@ class Simulation:
         self._history_buffers = [pl.history, np.empty((0, self._width))]
         self._history_current = 0
         self._ready = True
+        # device="cuda": the host now holds the state; the next run uploads it.
+        self._device, self._host_stale = None, False
         self._state_changed()
         self.time = scalars["time"]
         self.step_count = scalars["step_count"]
@@ -1082,11 +1146,13 @@ class Simulation:
         return self._stable(np.arange(self.n, dtype=np.int64))
 
     @property
+    @_on_host
     def positions(self) -> np.ndarray:
         """Centres (m), shape (N, 3), input order (a copy); in ``[lo, hi)`` on periodic axes."""
         return self._stable(self._x)
 
     @property
+    @_on_host
     def images(self) -> np.ndarray:
         """Periodic image counters, shape (N, 3) int64, input order (LAMMPS' image flags).
 
@@ -1096,6 +1162,7 @@ class Simulation:
         return self._stable(self._images)
 
     @property
+    @_on_host
     def unwrapped_positions(self) -> np.ndarray:
         """Centres with the periodic wraps undone, ``positions + images * L`` (m), shape (N, 3)."""
         return self._stable(self._unwrapped(self._x, self._images))
@@ -1116,26 +1183,31 @@ class Simulation:
         return x
 
     @property
+    @_on_host
     def velocities(self) -> np.ndarray:
         """Velocities (m/s), shape (N, 3), input order (a copy)."""
         return self._stable(self._v)
 
     @property
+    @_on_host
     def angular_velocities(self) -> np.ndarray:
         """Angular velocities (rad/s), shape (N, 3), input order (a copy)."""
         return self._stable(self._w)
 
     @property
+    @_on_host
     def forces(self) -> np.ndarray:
         """Total force on each particle at the current state (N), shape (N, 3)."""
         return self._stable(self._f)
 
     @property
+    @_on_host
     def torques(self) -> np.ndarray:
         """Total torque on each particle (N m), shape (N, 3)."""
         return self._stable(self._t)
 
     @property
+    @_on_host
     def active(self) -> np.ndarray:
         """Whether each particle is still in the simulation, shape (N,) bool."""
         return self._stable(self._active)
@@ -1160,6 +1232,7 @@ class Simulation:
         """Whether each particle is frozen (in contacts, never moving), shape (N,) bool."""
         return self._stable(self._frozen)
 
+    @_on_host
     def frozen_force(self) -> np.ndarray:
         """Force (N) of the contacts and walls on the frozen particles together, shape (3,).
 
@@ -1172,6 +1245,7 @@ class Simulation:
         return (self._f[rows] - self._mass[rows, None] * self.gravity).sum(axis=0)
 
     @property
+    @_on_host
     def n_active(self) -> int:
         """Number of particles still in the simulation."""
         return int(np.count_nonzero(self._active))
@@ -1181,11 +1255,13 @@ class Simulation:
         return np.where(self._wall_flag[:, None, None], self._wall_buf, 0.0)
 
     @property
+    @_on_host
     def wall_history(self) -> np.ndarray:
         """Tangential springs of particle–wall contacts (m), shape (N, W, 3), input order."""
         return np.ascontiguousarray(self._stable(self._dense_wall_springs())[:, :, :3])
 
     # ---- observables ------------------------------------------------------------------
+    @_on_host
     def contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """Touching particle pairs now, with their tangential springs.
 
@@ -1210,6 +1286,7 @@ class Simulation:
         pairs = np.stack([self._ids[a[touch]], pl.key_second[order][touch]], axis=1)
         return pairs, pl.history[order][touch][:, :3]
 
+    @_on_host
     def contact_forces(self) -> ContactForces:
         """Forces, overlaps, contact points and branch vectors of every touching pair.
 
@@ -1291,6 +1368,7 @@ class Simulation:
         points[:, axis] = self.box.hi[axis] if self._wall_upper[w] else self.box.lo[axis]
         return points
 
+    @_on_host
     def wall_forces(self) -> WallForces:
         """Force and torque the particles exert on each wall face, at the current state.
 
@@ -1324,6 +1402,7 @@ class Simulation:
         return WallForces(tuple(walls), force, torque, centre,
                           touch.sum(axis=1).astype(np.int64), counts)
 
+    @_on_host
     def stress(self, region: Any = None) -> Stress:
         """Love–Weber contact stress and kinetic stress over the box or a region (Pa).
 
@@ -1417,6 +1496,7 @@ class Simulation:
         """Each mesh's name (``mesh<k>`` when it has none)."""
         return self._meshes.names
 
+    @_on_host
     def mesh_forces(self) -> dict[str, dict[str, Any]]:
         """Force and torque the particles exert on each mesh, at the last step.
 
@@ -1443,6 +1523,7 @@ class Simulation:
             k = self._meshes.names.index(k)
         return self._meshes.meshes[k].vertices_at(self.time)
 
+    @_on_host
     def energy(self) -> dict[str, float]:
         """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
 
@@ -1478,12 +1559,14 @@ class Simulation:
                 "elastic": float(elastic),
                 "total": kinetic + rotational + potential + float(elastic)}
 
+    @_on_host
     def coordination_number(self) -> float:
         """Mean particle–particle contacts per active particle, ``2 K / N_active``."""
         n_active = self.n_active
         return 2.0 * len(self.contacts()[0]) / n_active if n_active else 0.0
 
     @property
+    @_on_host
     def stats(self) -> dict[str, Any]:
         """Counters: steps, rebuilds, reorders, particles left, candidate pairs, contacts."""
         return {"steps": self.step_count, "rebuilds": self.rebuilds, "reorders": self.reorders,
@@ -1504,6 +1587,8 @@ class Simulation:
         """
         if not isinstance(outlet, Outlet):
             raise ValueError(f"not a grainsim.Outlet: {outlet!r}")
+        if self.device == "cuda":
+            raise NotImplementedError(_cuda_refusal(self.grid, [outlet], (), ()))
         name = outlet.name or f"outlet{len(self._outlets)}"
         if name in self._outlet_names:
             raise ValueError(f"an outlet named {name!r} is already attached")
@@ -1518,6 +1603,7 @@ class Simulation:
         """The attached outlets as ``(name, outlet)`` pairs, in the order attached."""
         return tuple(zip(self._outlet_names, self._outlets))
 
+    @_on_host
     def outlet_totals(self) -> dict[str, dict[str, float]]:
         """Particles and mass each outlet has removed so far.
 
@@ -1529,6 +1615,7 @@ class Simulation:
         return {name: {"count": int(self._outlet_count[k]), "mass": float(self._outlet_mass[k])}
                 for k, name in enumerate(self._outlet_names)}
 
+    @_on_host
     def removed(self) -> Removed:
         """Every particle that has left (open faces and outlets), with its final state.
 
@@ -1596,6 +1683,8 @@ class Simulation:
         """
         if not isinstance(insertion, Insertion):
             raise ValueError(f"not a grainsim.Insertion: {insertion!r}")
+        if self.device == "cuda":
+            raise NotImplementedError(_cuda_refusal(self.grid, (), [insertion], ()))
         if insertion.type >= len(self.materials):
             raise ValueError(f"insertion type {insertion.type} is not a material index in "
                              f"[0, {len(self.materials)})")
@@ -1621,6 +1710,7 @@ class Simulation:
         """The attached insertions as ``(name, insertion)`` pairs, in the order attached."""
         return tuple(zip(self._insertion_names, self._insertions))
 
+    @_on_host
     def insertion_totals(self) -> dict[str, dict[str, float]]:
         """Per insertion: particles and mass inserted, particles missed so far.
 
@@ -1798,22 +1888,32 @@ class Simulation:
         count = self.threads
         if count is None and self.n < SERIAL_BELOW:
             count = 1
+        if self.device == "cpu" and self._device is not None:
+            # A DeviceStep ran this CPU simulation: continue from its state, here.
+            if self._host_stale:
+                self._sync_host()
+            self._device = None
         with thread_count(count):
             self._setup()
+            step = self._step if self.device == "cpu" else self._device_step().step
             writers = self._writers
             for _ in range(int(steps)):
-                self._step()
+                step()
                 if writers:
                     self.fire_writers()
         return self
 
     def _build(self, positions: np.ndarray, active: np.ndarray, ids: np.ndarray,
                radii: np.ndarray, old: PairList | None, images: np.ndarray,
-               frozen: np.ndarray) -> PairList:
+               frozen: np.ndarray,
+               search: Callable[[np.ndarray, np.ndarray], Any] | None = None) -> PairList:
         """New pair list over the active particles, history carried from ``old``.
 
         Pairs of two frozen particles are left out (as LAMMPS' ``neigh_modify
         exclude``): neither moves, so their force would change nothing.
+        ``search(x, r)`` finds the candidate pairs of the active particles
+        (default :meth:`_search_pairs`; the device passes its own, which must
+        give the same :class:`~grainsim.contact.Contacts`).
         """
         timings = self.timings
         t0 = time.perf_counter()
@@ -1828,9 +1928,7 @@ class Simulation:
             local = np.flatnonzero(active).astype(np.int64)
             sub_x, sub_r = positions[local], radii[local]
         if n_act >= 1:
-            found = find_contacts(sub_x, sub_r, grid=self.grid, cell_size=self.cell_size,
-                                  margin=self.skin, box=(self.box.lo, self.box.hi),
-                                  periodic=self._periodic)
+            found = (search or self._search_pairs)(sub_x, sub_r)
             local_pairs, shifts = found.pairs, found.shifts
             build = float(found.stats.get("build_seconds", 0.0))
             if self._any_frozen:
@@ -1850,6 +1948,12 @@ class Simulation:
                           pl.start, pl.key_second, ids, pl.history)
         timings["history"] += time.perf_counter() - t1
         return pl
+
+    def _search_pairs(self, positions: np.ndarray, radii: np.ndarray) -> Any:
+        """Candidate pairs (within the skin) of these particles, on the CPU."""
+        return find_contacts(positions, radii, grid=self.grid, cell_size=self.cell_size,
+                             margin=self.skin, box=(self.box.lo, self.box.hi),
+                             periodic=self._periodic)
 
     def _history_out(self, m: int) -> np.ndarray:
         """The history buffer not holding the committed history, at least ``m`` rows."""
@@ -2026,6 +2130,121 @@ class Simulation:
         self._state_changed()
         for insertion in self._insertions:
             self._run_insertion(insertion)
+
+    # ---- the device seam: what grainsim.gpu.step.DeviceStep reads and writes ---------
+    # A device step keeps the state below on the device; the host keeps the
+    # particle constants, the counters and the removal records up to date at
+    # every commit, and gets the state back through _adopt_device_state.
+    def _device_step(self) -> Any:
+        """The :class:`~grainsim.gpu.step.DeviceStep` holding the state (made on first use)."""
+        if self._device is None:
+            from .gpu.step import DeviceStep
+
+            DeviceStep(self)  # attaches itself
+        return self._device
+
+    def _attach_device(self, step: Any) -> None:
+        """``step`` (a DeviceStep, the host's state uploaded) holds the state from now on."""
+        self._device = step
+
+    def _sync_host(self) -> None:
+        """Bring the device's state to the host (``device="cuda"``, when behind)."""
+        self._host_stale = False
+        self._device.download()
+
+    def _device_state(self) -> dict[str, np.ndarray]:
+        """The state a step replaces, internal order (``f``, ``t``: the last step's)."""
+        return {"x": self._x, "v": self._v, "w": self._w, "f": self._f, "t": self._t,
+                "active": self._active, "images": self._images, "wall_buf": self._wall_buf,
+                "wall_flag": self._wall_flag}
+
+    def _device_particles(self, perm: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Per-particle constants in internal order (permuted by ``perm`` if given)."""
+        out = {"ids": self._ids, "radii": self._radii, "mass": self._mass,
+               "pair_mass": self._pair_masses(self._mass, self._inv_mass),
+               "inv_mass": self._inv_mass, "inv_inertia": self._inv_inertia,
+               "types": self._types}
+        return out if perm is None else {k: v[perm] for k, v in out.items()}
+
+    def _device_constants(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Arrays and scalars every step reads, none of them per particle."""
+        arrays = {"props": self._props, "lo": self.box.lo, "hi": self.box.hi,
+                  "wall_axis": self._wall_axis, "wall_upper": self._wall_upper,
+                  "open": self._open, "periodic": self._periodic, "lengths": self._lengths,
+                  "gravity": self.gravity}
+        scalars = {"model": self._model_code, "rolling": self._rolling_code, "dt": self.dt,
+                   "max_overlap": self.max_overlap, "every_step": self.skin == 0.0,
+                   "threshold": (0.5 * self.skin) ** 2 * _SKIN_SLACK,
+                   "periodic": bool(self._periodic.any())}
+        return arrays, scalars
+
+    def _device_pairs(self) -> PairList:
+        """The pair list of the state, set up; the host's copy of the state made current
+        (what a new DeviceStep uploads)."""
+        if self._host_stale:
+            self._sync_host()
+        self._setup()
+        return self._pairs
+
+    def _device_rebuild(self, x: np.ndarray, active: np.ndarray, images: np.ndarray,
+                        search: Callable[[np.ndarray, np.ndarray], Any]
+                        ) -> tuple[np.ndarray | None, PairList]:
+        """The CPU step's rebuild, nothing committed: ``(perm, pairs)``.
+
+        ``perm`` is the locality reorder due at this rebuild (None if none); the
+        new list is over ``x[perm]`` (or ``x``), without history: the device
+        carries it over.
+        """
+        ids, radii, frozen, perm = self._ids, self._radii, self._frozen, None
+        if self.reorder_every and (self.rebuilds % self.reorder_every == 0):
+            t0 = time.perf_counter()
+            perm = self._locality_order(x, active)
+            x, active, images = x[perm], active[perm], images[perm]
+            ids, radii, frozen = ids[perm], radii[perm], frozen[perm]
+            self.timings["reorder"] += time.perf_counter() - t0
+        return perm, self._build(x, active, ids, radii, None, images, frozen, search=search)
+
+    def _commit_device_step(self, perm: np.ndarray | None, left_rows: np.ndarray | None,
+                            rebuilt: bool, left: int) -> None:
+        """Commit a sound device step on the host: constants, removals, counters.
+
+        ``left_rows``: internal rows (before ``perm``) that left through an open face.
+        """
+        removed_step, removed_by = self._removed_step, self._removed_by
+        if left_rows is not None:
+            removed_step, removed_by = removed_step.copy(), removed_by.copy()
+            removed_step[left_rows] = self.step_count + 1
+            removed_by[left_rows] = -2
+        if perm is not None:
+            removed_step, removed_by = removed_step[perm], removed_by[perm]
+            self._ids, self._radii, self._mass = self._ids[perm], self._radii[perm], \
+                self._mass[perm]
+            self._types, self._frozen = self._types[perm], self._frozen[perm]
+            self._inv_mass, self._inv_inertia = self._inv_mass[perm], self._inv_inertia[perm]
+            self.reorders += 1
+        self._removed_step, self._removed_by = removed_step, removed_by
+        if rebuilt:
+            self.rebuilds += 1
+        self.left += int(left)
+        self.step_count += 1
+        self.time = self.step_count * self.dt
+        self._host_stale = True
+        self._state_changed()
+
+    def _adopt_device_state(self, state: Mapping[str, np.ndarray],
+                            wall_totals: Mapping[str, np.ndarray], pairs: PairList) -> None:
+        """Take the device's state (host copies of :meth:`_device_state`'s arrays), the
+        walls' per-particle totals (``force``, ``torque``, ``ratio``) and the pair list
+        with its committed history and results."""
+        self._x, self._v, self._w = state["x"], state["v"], state["w"]
+        self._f, self._t, self._active = state["f"], state["t"], state["active"]
+        self._images, self._wall_buf = state["images"], state["wall_buf"]
+        self._wall_flag = state["wall_flag"]
+        self._wall_force, self._wall_torque = wall_totals["force"], wall_totals["torque"]
+        self._wall_ratio = wall_totals["ratio"]
+        self._pairs = pairs
+        self._history_buffers[self._history_current] = pairs.history
+        self._state_changed()
 
     def _locality_order(self, positions: np.ndarray, active: np.ndarray) -> np.ndarray:
         """Permutation sorting particles by grid cell (inactive ones last)."""

@@ -72,6 +72,17 @@ def make_sim(case: str, n_side: int = 6, seed: int = 1, **overrides) -> grainsim
 FAILING = "failing"
 
 
-def make_failing() -> grainsim.Simulation:
+def make_failing(**overrides) -> grainsim.Simulation:
     """27 particles with a time step far too large for them."""
-    return make_sim("hooke_cdt", n_side=3, dt=1e-4)
+    return make_sim("hooke_cdt", n_side=3, dt=1e-4, **overrides)
+
+
+#: How the simulator worker runs each case: ``Simulation(device="cuda")`` with
+#: the center grid, a ``state_dict`` / ``from_state_dict`` round trip half way
+#: and a writer reading the state every :data:`WRITER_EVERY` steps
+#: (``restart``); with the overlap grid (``overlap``); with
+#: :class:`~grainsim.gpu.step.DeviceStep` itself, 32 threads per block
+#: (``device_step``: periodic, so its rebuilds search on the CPU).
+HOW = {"hertz_epsd2_frozen": "restart", "linear_periodic": "device_step",
+       "hooke_cdt": "overlap", FAILING: "overlap"}
+WRITER_EVERY = 3

@@ -1,10 +1,12 @@
-"""Runs scenes of tests/gpu_step_scenes.py with grainsim.gpu.step.DeviceStep; saves state dicts.
+"""Runs scenes of tests/gpu_step_scenes.py on the CUDA device; saves state dicts.
 
 Usage: ``python gpu_step_worker.py OUT.npz STEPS CASE [CASE ...]``, under
 ``NUMBA_ENABLE_CUDASIM=1 NUMBA_DISABLE_JIT=1`` (numba-cuda's simulator, the
-shared physics functions as plain Python), from tests/test_gpu_step.py.  The
-case :data:`gpu_step_scenes.FAILING` runs until its step fails; the step and
-particle of the error are saved with the state it kept.
+shared physics functions as plain Python), from tests/test_gpu_step.py.  Each
+case runs as :data:`gpu_step_scenes.HOW` says.  The case
+:data:`gpu_step_scenes.FAILING` runs until its step fails; the step and
+particle of the error are saved with the state it kept.  ``CASE/writer`` holds
+the positions a writer read during the run (``restart`` cases).
 """
 
 from __future__ import annotations
@@ -13,23 +15,42 @@ import sys
 import time
 
 import numpy as np
-from gpu_step_scenes import FAILING, make_failing, make_sim
+from gpu_step_scenes import FAILING, HOW, WRITER_EVERY, make_failing, make_sim
 
-from grainsim import SimulationError
+from grainsim import Simulation, SimulationError
 from grainsim.gpu.step import DeviceStep
 
 
+def _run(case: str, steps: int, arrays: dict[str, np.ndarray]) -> Simulation:
+    how = HOW[case]
+    if how == "device_step":
+        return DeviceStep(make_sim(case), threads_per_block=32).run(steps).download()
+    if how == "overlap":
+        return make_sim(case, device="cuda", grid="overlap").run(steps)
+    sim = make_sim(case, device="cuda")
+    seen: list[np.ndarray] = []
+    sim.add_writer(lambda s: seen.append(s.positions), WRITER_EVERY)
+    sim.run(steps // 2)
+    # A checkpoint half way: a new device simulation continues from the state.
+    again = Simulation.from_state_dict(sim.state_dict(), **sim.config(), device="cuda")
+    again.add_writer(lambda s: seen.append(s.positions), WRITER_EVERY)
+    again.run(steps - steps // 2)
+    arrays[f"{case}/writer"] = np.array(seen)
+    return again
+
+
 def main(out: str, steps: int, cases: list[str]) -> None:
-    arrays = {}
+    arrays: dict[str, np.ndarray] = {}
     for case in cases:
         t0 = time.perf_counter()
-        device = DeviceStep(make_failing() if case == FAILING else make_sim(case),
-                            threads_per_block=32)
-        try:
-            device.run(steps)
-        except SimulationError as error:
-            arrays[f"{case}/error"] = np.array([error.step, error.particle])
-        sim = device.download()
+        if case == FAILING:
+            sim = make_failing(device="cuda", grid=HOW[case])
+            try:
+                sim.run(steps)
+            except SimulationError as error:
+                arrays[f"{case}/error"] = np.array([error.step, error.particle])
+        else:
+            sim = _run(case, steps, arrays)
         for key, value in sim.state_dict().items():
             if not key.startswith("seconds_"):
                 arrays[f"{case}/{key}"] = np.asarray(value)

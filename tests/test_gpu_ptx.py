@@ -27,7 +27,8 @@ def compiled() -> dict[tuple[str, str], str]:
 def test_every_kernel_is_registered_and_compiled(compiled: dict[tuple[str, str], str]) -> None:
     names = {name for name, _ in compiled}
     for expected in ("search_center.center_search", "search_overlap.overlap_search",
-                     "check._first_bad"):
+                     "check._first_bad", "step_kernels.kick_drift", "step_kernels.walls",
+                     "step_kernels.pairs", "step_kernels.gather", "step_kernels.carry"):
         assert f"grainsim.gpu.{expected}" in names
     assert len(compiled) == sum(len(s.signatures) for s in kernels.REGISTRY.values())
     for (name, _), ptx in compiled.items():
@@ -39,9 +40,11 @@ def test_no_fused_multiply_add(compiled: dict[tuple[str, str], str]) -> None:
     assert fused == []
 
 
-def test_the_check_would_see_fma() -> None:
-    """Without :func:`~grainsim.gpu.nofma.no_fma` NVVM does fuse: the test above can fail."""
-    spec = kernels.REGISTRY["grainsim.gpu.search_center.center_search"]
+@pytest.mark.parametrize("name", ["search_center.center_search", "step_kernels.kick_drift"])
+def test_the_check_would_see_fma(name: str) -> None:
+    """Without :func:`~grainsim.gpu.nofma.no_fma` NVVM does fuse: the test above can fail
+    (the search's squared distance; the kick's ``v + dtf * F * (1/m)``)."""
+    spec = kernels.REGISTRY[f"grainsim.gpu.{name}"]
     with kernels.assume_compute_capability(CC):
         ptx, _ = cuda.compile_ptx(spec.py_func, spec.signatures[0], cc=CC)
     assert "fma.rn.f64" in ptx

@@ -1,10 +1,13 @@
-"""The DEM step's CUDA kernels: bit equality with the CPU under numba-cuda's simulator, PTX.
+"""The DEM step on CUDA: bit equality with the CPU ``Simulation`` under numba-cuda's simulator.
 
 No GPU is needed.  The simulator runs in a subprocess (``NUMBA_ENABLE_CUDASIM=1``
 and ``NUMBA_DISABLE_JIT=1``: the shared ``@njit`` physics functions run as plain
 Python inside the simulated kernels), so the rest of the suite stays compiled;
-the CPU reference runs here, compiled.  The PTX test compiles every kernel for
-compute capability 9.0 without a driver.
+the CPU reference runs here, compiled.  The subprocess runs
+``Simulation(..., device="cuda")`` (both device grids, a checkpoint round trip
+half way, a writer reading the state) and :class:`DeviceStep` itself
+(``tests/gpu_step_scenes.HOW``).  The kernels' PTX is checked by
+``tests/test_gpu_ptx.py``; the errors without a GPU by ``tests/test_gpu_wire.py``.
 """
 
 from __future__ import annotations
@@ -13,7 +16,6 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 import pytest
@@ -24,7 +26,7 @@ import grainsim  # noqa: E402
 from grainsim.gpu.step import DeviceStep  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from gpu_step_scenes import CASES, FAILING, make_failing, make_sim  # noqa: E402
+from gpu_step_scenes import CASES, FAILING, HOW, WRITER_EVERY, make_failing, make_sim  # noqa: E402
 
 STEPS = 20
 
@@ -59,8 +61,13 @@ def test_device_step_is_bit_identical_to_the_cpu(device_states, case):
                                                           error.value.particle]
         assert 1 < sim.step_count < STEPS
     else:
-        sim = make_sim(case).run(STEPS)
+        seen = []
+        sim = make_sim(case)
+        sim.add_writer(lambda s: seen.append(s.positions), WRITER_EVERY)
+        sim.run(STEPS)
         assert f"{case}/error" not in device_states.files
+        if HOW[case] == "restart":  # what the writer read on the device, every time
+            assert _bits_equal(np.array(seen), device_states[f"{case}/writer"])
         # The scene reaches what it is for: contacts with history, rebuilds with
         # reorders, particles leaving, and (periodic) particles wrapping.
         state = sim.state_dict()
@@ -81,64 +88,12 @@ def test_device_step_refuses_what_is_not_on_the_device():
     with pytest.raises(ValueError, match="must be a Simulation"):
         DeviceStep(object())
     sim.add_outlet(grainsim.Outlet(((0.0, 0.0, 0.0), (1e-3, 1e-3, 1e-3))))
-    with pytest.raises(NotImplementedError, match="outlets"):
+    with pytest.raises(NotImplementedError, match="outlets do not run on the GPU"):
         DeviceStep(sim)
+    with pytest.raises(NotImplementedError, match="grid='brute' does not run on the GPU"):
+        DeviceStep(make_sim("hooke_cdt", n_side=3, grid="brute"))
 
 
-# ---- PTX for compute capability 9.0, without a GPU or driver -------------------------
-def _signatures() -> dict[str, tuple]:
-    """Each kernel's argument types as :class:`~grainsim.gpu.step.DeviceStep` launches it."""
-    from numba import types as t
-
-    f1, f2, f3 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1]
-    i1, i2, b1, b2 = t.int64[::1], t.int64[:, ::1], t.boolean[::1], t.boolean[:, ::1]
-    real, integer, flag = t.float64, t.int64, t.boolean
-    return {
-        "kick_drift": (f2, f2, f2, f2, f2, f1, f1, b1, real, f1, f1, b2, f2, f2, f2, f2, b1, b1,
-                       f1, i2, i2, i2, real, i1),
-        "walls": (integer, f2, f2, f2, f1, f1, i1, b1, f1, f1, i1, b1, f3, real, flag, b1, f3,
-                  b1, f3, f2, f2, f1, integer),
-        "pairs": (integer, i1, i1, f2, f2, f2, f1, f1, i1, b1, f3, real, flag, f2, f2, f2, i2,
-                  f1, integer),
-        "gather": (i1, i1, f2, f2, f2, f2, f1, f1, f1, b1, i1, b1, f2, f2, f1, f1, real, flag,
-                   real, f2, f2, f2, f2, i1),
-        "carry": (i1, i1, f2, i1, i1, i1, i1, f2),
-    }
-
-
-def _ptx(name: str, no_fma: bool) -> str:
-    from numba import cuda
-    from numba.cuda import dispatcher
-
-    from grainsim.gpu import step_kernels
-
-    class _Device:  # numba-cuda asks the current device for the target of device functions
-        compute_capability = (9, 0)
-
-    with mock.patch.object(dispatcher, "get_current_device", lambda: _Device()):
-        if no_fma:
-            with step_kernels.no_fma():
-                ptx, _ = cuda.compile_ptx(step_kernels.KERNELS[name], _signatures()[name],
-                                          cc=(9, 0))
-        else:
-            ptx, _ = cuda.compile_ptx(step_kernels.KERNELS[name], _signatures()[name],
-                                      cc=(9, 0))
-    return ptx
-
-
-def test_signatures_cover_every_kernel():
-    from grainsim.gpu.step_kernels import KERNELS
-
-    assert set(_signatures()) == set(KERNELS)
-
-
-@pytest.mark.parametrize("name", ["kick_drift", "walls", "pairs", "gather", "carry"])
-def test_kernel_compiles_to_ptx_without_fma(name):
-    ptx = _ptx(name, no_fma=True)
-    assert ".entry" in ptx and "sm_90" in ptx
-    assert "fma.rn.f64" not in ptx
-
-
-def test_ptx_check_sees_fma_when_it_is_on():
-    # The check above can fail: NVVM contracts the kick's v + dtf * F * (1/m) by default.
-    assert "fma.rn.f64" in _ptx("kick_drift", no_fma=False)
+def test_the_cases_cover_both_grids_a_restart_and_device_step():
+    assert set(HOW) == set(CASES) | {FAILING}
+    assert {"restart", "overlap", "device_step"} <= set(HOW.values())

@@ -27,17 +27,17 @@ atomics.  The CPU loops' reductions become integer atomics whose results do
 not depend on their order: counts (particles beyond the Verlet-skin
 threshold, particles leaving, particles wrapped) and the smallest stable id
 of a bad particle.  Fused multiply-add must be off when the kernels are
-compiled for a GPU (:func:`no_fma`); under numba-cuda's simulator they run as
-Python and the shared functions must be plain Python too
-(``NUMBA_DISABLE_JIT=1``).
+compiled for a GPU: they are declared with :func:`grainsim.gpu.kernels.kernel`,
+whose launches run inside :func:`grainsim.gpu.nofma.no_fma`, and
+``tests/test_gpu_ptx.py`` compiles them for compute capability 9.0 and checks
+their PTX.  Under numba-cuda's simulator they run as Python and the shared
+functions must be plain Python too (``NUMBA_DISABLE_JIT=1``).
+
+The signatures are those :class:`~grainsim.gpu.step.DeviceStep` launches with
+(C-contiguous float64, int64 and boolean arrays; int64 codes, float64 scalars).
 """
 
 from __future__ import annotations
-
-import contextlib
-from collections.abc import Callable, Iterator
-from typing import Any
-from unittest import mock
 
 from numba import cuda
 
@@ -45,18 +45,34 @@ from ..physics.contact_models import pair_row
 from ..physics.history import carry_history_particle
 from ..physics.integrator import gather_particle, kick_drift_particle
 from ..physics.walls import walls_of_particle
+from .kernels import kernel
 
-__all__ = ["FLAG_EXCEEDED", "FLAG_LEFT", "FLAG_WRAPPED", "KERNELS", "kernel", "no_fma"]
+__all__ = ["FLAG_EXCEEDED", "FLAG_LEFT", "FLAG_WRAPPED", "carry", "gather", "kick_drift", "pairs",
+           "walls"]
 
 #: Slots of the kick-drift kernel's integer ``flags`` (int64, 3): particles moved
 #: beyond the skin threshold, particles that left through an open face, wrapped.
 FLAG_EXCEEDED, FLAG_LEFT, FLAG_WRAPPED = 0, 1, 2
 
+#: Shorthands of the signatures: C-contiguous arrays by dtype and rank.
+_TYPES = {"f1": "float64[::1]", "f2": "float64[:, ::1]", "f3": "float64[:, :, ::1]",
+          "i1": "int64[::1]", "i2": "int64[:, ::1]", "b1": "boolean[::1]",
+          "b2": "boolean[:, ::1]"}
 
-def _kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_inertia, active,
-                dt, lo, hi, open_faces, reference, new_positions, new_velocities, new_omegas,
-                new_active, periodic, length, images, reference_images, new_images,
-                threshold, flags):
+
+def _sig(short: str) -> str:
+    """A numba signature string with the shorthands of :data:`_TYPES` spelled out."""
+    inner = short[short.index("(") + 1:short.rindex(")")]
+    args = [_TYPES.get(a.strip(), a.strip()) for a in inner.split(",")]
+    return f"{short[:short.index('(')]}({', '.join(args)})"
+
+
+@kernel(_sig("void(f2, f2, f2, f2, f2, f1, f1, b1, float64, f1, f1, b2, f2, f2, f2, f2, b1, "
+             "b1, f1, i2, i2, i2, float64, i1)"))
+def kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_inertia, active,
+               dt, lo, hi, open_faces, reference, new_positions, new_velocities, new_omegas,
+               new_active, periodic, length, images, reference_images, new_images,
+               threshold, flags):
     """:func:`~grainsim.physics.integrator.kick_drift` per thread.
 
     Instead of the largest squared displacement it counts the staying particles
@@ -78,9 +94,11 @@ def _kick_drift(positions, velocities, omegas, forces, torques, inv_mass, inv_in
         cuda.atomic.add(flags, FLAG_WRAPPED, 1)
 
 
-def _walls(model, positions, velocities, omegas, radii, masses, types, active, lo, hi,
-           wall_axis, wall_upper, props, dt, update, flag_in, history_in, flag_out, history_out,
-           force, torque, overlap_ratio, rolling):
+@kernel(_sig("void(int64, f2, f2, f2, f1, f1, i1, b1, f1, f1, i1, b1, f3, float64, boolean, "
+             "b1, f3, b1, f3, f2, f2, f1, int64)"))
+def walls(model, positions, velocities, omegas, radii, masses, types, active, lo, hi,
+          wall_axis, wall_upper, props, dt, update, flag_in, history_in, flag_out, history_out,
+          force, torque, overlap_ratio, rolling):
     """:func:`~grainsim.physics.walls.wall_forces_sparse` per thread."""
     i = cuda.grid(1)
     if i < positions.shape[0]:
@@ -89,8 +107,10 @@ def _walls(model, positions, velocities, omegas, radii, masses, types, active, l
                           flag_out, history_out, force, torque, overlap_ratio, rolling)
 
 
-def _pairs(model, first, second, positions, velocities, omegas, radii, masses, types, active,
-           props, dt, update, history_in, history_out, result, shifts, lengths, rolling):
+@kernel(_sig("void(int64, i1, i1, f2, f2, f2, f1, f1, i1, b1, f3, float64, boolean, f2, f2, "
+             "f2, i2, f1, int64)"))
+def pairs(model, first, second, positions, velocities, omegas, radii, masses, types, active,
+          props, dt, update, history_in, history_out, result, shifts, lengths, rolling):
     """:func:`~grainsim.physics.contact_models.pair_forces` per thread (pair ``p`` = thread)."""
     p = cuda.grid(1)
     if p < first.shape[0]:
@@ -99,9 +119,11 @@ def _pairs(model, first, second, positions, velocities, omegas, radii, masses, t
                  rolling)
 
 
-def _gather(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas, masses,
-            inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque, wall_overlap,
-            gravity, dt, kick, max_overlap, forces, torques, new_velocities, new_omegas, bad):
+@kernel(_sig("void(i1, i1, f2, f2, f2, f2, f1, f1, f1, b1, i1, b1, f2, f2, f1, f1, float64, "
+             "boolean, float64, f2, f2, f2, f2, i1)"))
+def gather(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas, masses,
+           inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque, wall_overlap,
+           gravity, dt, kick, max_overlap, forces, torques, new_velocities, new_omegas, bad):
     """:func:`~grainsim.physics.integrator.gather_kick` per thread.
 
     ``bad`` (1,) int64 must start at N; it ends as the smallest stable id of a
@@ -116,8 +138,9 @@ def _gather(neighbor_start, neighbor_entry, pair_result, positions, velocities, 
             cuda.atomic.min(bad, 0, ids[i])
 
 
-def _carry(old_start, old_key_second, old_history, old_index_of_id, new_start, new_key_second,
-           new_ids, new_history):
+@kernel(_sig("void(i1, i1, f2, i1, i1, i1, i1, f2)"))
+def carry(old_start, old_key_second, old_history, old_index_of_id, new_start, new_key_second,
+          new_ids, new_history):
     """:func:`~grainsim.physics.history.carry_history` per thread (one first body each)."""
     i = cuda.grid(1)
     if i < new_start.shape[0] - 1:
@@ -125,46 +148,3 @@ def _carry(old_start, old_key_second, old_history, old_index_of_id, new_start, n
                                new_start, new_key_second, new_ids, new_history)
 
 
-#: Kernel name -> its Python function (what :func:`kernel` compiles, and what a
-#: PTX check passes to ``cuda.compile_ptx``).
-KERNELS: dict[str, Callable[..., None]] = {
-    "kick_drift": _kick_drift, "walls": _walls, "pairs": _pairs, "gather": _gather,
-    "carry": _carry}
-
-_compiled: dict[str, Any] = {}
-
-
-def kernel(name: str) -> Any:
-    """The CUDA kernel ``name`` of :data:`KERNELS` (made once per process).
-
-    Launch it under :func:`no_fma` on a GPU: it compiles on its first launch
-    for each argument type signature.
-    """
-    if name not in _compiled:
-        _compiled[name] = cuda.jit(KERNELS[name])
-    return _compiled[name]
-
-
-@contextlib.contextmanager
-def no_fma() -> Iterator[None]:
-    """Compile CUDA code with fused multiply-add off while inside (NVVM option ``-fma=0``).
-
-    The CPU rounds ``a * b + c`` twice, a fused multiply-add once; bit equality
-    with the CPU needs separate roundings.  numba-cuda has no public switch
-    (NVIDIA/numba-cuda#118, PR #839): this passes ``fma=False`` to
-    ``numba.cuda.cudadrv.nvvm.compile_ir``, the one place options reach NVVM.
-    A no-op under the simulator (nothing is compiled there).
-    """
-    try:
-        from numba.cuda.cudadrv import nvvm
-    except ImportError:  # the simulator has no NVVM
-        yield
-        return
-    original = nvvm.compile_ir
-
-    def compile_ir(llvmir: Any, **options: Any) -> Any:
-        options["fma"] = False
-        return original(llvmir, **options)
-
-    with mock.patch.object(nvvm, "compile_ir", compile_ir):
-        yield

@@ -1,0 +1,93 @@
+"""``Simulation(..., device="cuda")``: what it refuses, and the errors without a GPU.
+
+Runs in the normal (compiled, no simulator) process and touches no GPU: every
+error here comes at construction, before any work.  Bit equality of the device
+step with the CPU is in ``tests/test_gpu_step.py`` (numba-cuda's simulator).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import grainsim
+from grainsim.gpu import CudaUnavailableError, availability
+
+BOX = ((0.0, 0.0, 0.0), (0.02, 0.02, 0.02))
+MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                        restitution=0.5, friction=0.5)
+X = np.array([[0.005, 0.005, 0.005], [0.0075, 0.005, 0.005]])
+R = np.full(2, 1e-3)
+
+
+def make(**options) -> grainsim.Simulation:
+    return grainsim.Simulation.from_arrays(X, R, box=BOX, material=MAT, **options)
+
+
+@pytest.fixture
+def usable(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Pretend CUDA is usable (nothing here launches a kernel)."""
+    monkeypatch.setattr(availability, "cuda_status", lambda: (True, ""))
+
+
+def test_unknown_device_is_a_value_error() -> None:
+    with pytest.raises(ValueError, match=r"unknown device 'gpu'; choose one of \['cpu', 'cuda'\]"):
+        make(device="gpu")
+    assert make(device="cpu").device == "cpu"
+
+
+def test_no_gpu_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(availability, "cuda_status",
+                        lambda: (False, "the CUDA driver found no GPU on this machine"))
+    with pytest.raises(CudaUnavailableError, match=r'Simulation\(device="cuda"\) needs a CUDA '
+                       "GPU, but the CUDA driver found no GPU on this machine"):
+        make(device="cuda")
+
+
+def test_no_gpu_here_is_named() -> None:
+    """The real check on this machine (skipped where CUDA is usable)."""
+    if availability.cuda_status()[0]:
+        pytest.skip("CUDA is usable here")
+    with pytest.raises(CudaUnavailableError, match="needs a CUDA GPU, but"):
+        make(device="cuda")
+    state = make().state_dict()
+    with pytest.raises(CudaUnavailableError, match="needs a CUDA GPU, but"):
+        grainsim.Simulation.from_state_dict(state, **make().config(), device="cuda")
+
+
+def _mesh() -> grainsim.Mesh:
+    v = np.array([[0.001, 0.001, 0.01], [0.019, 0.001, 0.01], [0.001, 0.019, 0.01]])
+    return grainsim.Mesh(v, np.array([[0, 1, 2]]))
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"outlets": [grainsim.Outlet(((0.0, 0.0, 0.0), (1e-3, 1e-3, 1e-3)))]},
+     "outlets do not run on the GPU yet"),
+    ({"insertions": [grainsim.Insertion(BOX, rate=1.0, radius=1e-3, start=1.0)]},
+     "insertions do not run on the GPU yet"),
+    ({"meshes": "mesh"}, "meshes do not run on the GPU yet"),
+    ({"grid": "hierarchical"}, "grid='hierarchical' does not run on the GPU yet"),
+    ({"grid": "brute"}, "grid='brute' does not run on the GPU yet"),
+])
+def test_features_not_on_the_device_are_named(options: dict, match: str) -> None:
+    """Refused before the GPU is looked for: the same error with or without one."""
+    if options.get("meshes") == "mesh":
+        options = {"meshes": [_mesh()]}
+    with pytest.raises(NotImplementedError, match=match):
+        make(device="cuda", **options)
+
+
+def test_features_added_later_are_refused(usable: None) -> None:
+    sim = make(device="cuda")
+    assert sim.device == "cuda" and "device" not in sim.config()
+    with pytest.raises(NotImplementedError, match="outlets do not run on the GPU"):
+        sim.add_outlet(grainsim.Outlet(((0.0, 0.0, 0.0), (1e-3, 1e-3, 1e-3))))
+    with pytest.raises(NotImplementedError, match="insertions do not run on the GPU"):
+        sim.add_insertion(grainsim.Insertion(BOX, rate=1.0, radius=1e-3, start=1.0))
+    assert sim.outlets == () and sim.insertions == ()
+
+
+def test_bad_input_is_a_value_error_before_the_gpu() -> None:
+    with pytest.raises(ValueError, match=r"positions\[1\] is not finite"):
+        grainsim.Simulation.from_arrays([[0.005, 0.005, 0.005], [np.nan, 0, 0]], R, box=BOX,
+                                        material=MAT, device="cuda")
