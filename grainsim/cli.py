@@ -128,7 +128,7 @@ def _compare(args: argparse.Namespace) -> int:
                            large_fraction=args.large_fraction, grids=tuple(args.grids),
                            cell_sizes=tuple(args.cell_sizes), skin=args.skin, scene=args.scene,
                            readings=tuple(args.readings), solid_fraction=args.solid_fraction,
-                           threads=args.threads, seed=args.seed)
+                           threads=args.threads, seed=args.seed, device=args.device)
     cases, variants = prepare(options)
     print(f"grainsim compare: {len(cases)} cases x {len(variants)} grids "
           f"({', '.join(v.label for v in variants)}), scene {options.scene}, "
@@ -223,6 +223,10 @@ def _add_compare(commands) -> None:
     compare.add_argument("--threads", type=int, default=default.threads,
                          help="Numba threads per case (0: all cores)")
     compare.add_argument("--seed", type=int, default=default.seed)
+    compare.add_argument("--device", choices=("cpu", "cuda"), default=default.device,
+                         help="where the settle scene's steps (or the detect scene's "
+                              "searches) run: cpu, or cuda (an NVIDIA GPU; grids center and "
+                              "overlap; the same results, bit for bit)")
     compare.add_argument("--out", default=None, metavar="DIR",
                          help="output folder (default grainsim-compare; --quick: "
                               "grainsim-compare-quick)")
@@ -300,6 +304,7 @@ def _message(error: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0: done, 130: interrupted)."""
+    from .gpu.availability import CudaUnavailableError
     from .simulation import SimulationError, WriterError
     from .study.errors import CaseFailedError, ContactMismatchError, SchedulerError
 
@@ -322,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"grainsim: simulation error: {_message(error)}", file=sys.stderr)
         return 1
     except (OSError, MemoryError, WriterError, CaseFailedError, ContactMismatchError,
-            SchedulerError) as error:
+            SchedulerError, CudaUnavailableError) as error:
         if args.debug:
             raise
         print(f"grainsim: error: {_message(error)}", file=sys.stderr)

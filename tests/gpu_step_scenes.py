@@ -86,3 +86,14 @@ def make_failing(**overrides) -> grainsim.Simulation:
 HOW = {"hertz_epsd2_frozen": "restart", "linear_periodic": "device_step",
        "hooke_cdt": "overlap", FAILING: "overlap"}
 WRITER_EVERY = 3
+
+#: ``grainsim compare``'s settle scene through the study's engine
+#: (:func:`grainsim.study.engine.run_settle`), touching spheres on a lattice.
+SETTLE = "settle_engine"
+SETTLE_STEPS = 6
+
+
+def settle_inputs() -> tuple[np.ndarray, np.ndarray, float]:
+    """Positions, radii (4**3 spheres overlapping their neighbours by 1 %) and box side."""
+    lattice = np.stack(np.meshgrid(*[np.arange(4) * 2.0 + 1.0] * 3), -1).reshape(-1, 3)
+    return lattice, np.full(64, 1.01), 9.0

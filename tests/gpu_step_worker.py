@@ -15,7 +15,16 @@ import sys
 import time
 
 import numpy as np
-from gpu_step_scenes import FAILING, HOW, WRITER_EVERY, make_failing, make_sim
+from gpu_step_scenes import (
+    FAILING,
+    HOW,
+    SETTLE,
+    SETTLE_STEPS,
+    WRITER_EVERY,
+    make_failing,
+    make_sim,
+    settle_inputs,
+)
 
 from grainsim import Simulation, SimulationError
 from grainsim.gpu.step import DeviceStep
@@ -43,6 +52,17 @@ def main(out: str, steps: int, cases: list[str]) -> None:
     arrays: dict[str, np.ndarray] = {}
     for case in cases:
         t0 = time.perf_counter()
+        if case == SETTLE:
+            from grainsim.study import engine
+
+            x, r, side = settle_inputs()
+            for grid in ("center", "overlap"):
+                run = engine.run_settle(x, r, side, grid, None, 0.2, SETTLE_STEPS, "cuda")
+                arrays[f"{case}/{grid}/positions"] = run.positions
+                arrays[f"{case}/{grid}/pairs"] = run.pairs
+                arrays[f"{case}/{grid}/rebuilds"] = np.array(run.rebuilds)
+            print(f"{case}: {time.perf_counter() - t0:.1f} s", flush=True)
+            continue
         if case == FAILING:
             sim = make_failing(device="cuda", grid=HOW[case])
             try:

@@ -26,7 +26,17 @@ import grainsim  # noqa: E402
 from grainsim.gpu.step import DeviceStep  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from gpu_step_scenes import CASES, FAILING, HOW, WRITER_EVERY, make_failing, make_sim  # noqa: E402
+from gpu_step_scenes import (  # noqa: E402
+    CASES,
+    FAILING,
+    HOW,
+    SETTLE,
+    SETTLE_STEPS,
+    WRITER_EVERY,
+    make_failing,
+    make_sim,
+    settle_inputs,
+)
 
 STEPS = 20
 
@@ -44,7 +54,8 @@ def device_states(tmp_path_factory) -> np.lib.npyio.NpzFile:
     root = Path(__file__).resolve().parents[1]
     env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
     worker = Path(__file__).with_name("gpu_step_worker.py")
-    run = subprocess.run([sys.executable, str(worker), str(out), str(STEPS), *CASES, FAILING],
+    run = subprocess.run([sys.executable, str(worker), str(out), str(STEPS), *CASES, FAILING,
+                          SETTLE],
                          env=env, capture_output=True, text=True, timeout=600,
                          cwd=worker.parent)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -79,6 +90,19 @@ def test_device_step_is_bit_identical_to_the_cpu(device_states, case):
     differing = [key for key, value in state.items() if not key.startswith("seconds_")
                  and not _bits_equal(np.asarray(value), device_states[f"{case}/{key}"])]
     assert differing == []
+
+
+@pytest.mark.parametrize("grid", ["center", "overlap"])
+def test_compare_settle_scene_on_the_device(device_states, grid):
+    """``grainsim compare --device cuda``'s settle runs: the CPU's final state and contacts."""
+    from grainsim.study import engine
+
+    x, r, side = settle_inputs()
+    run = engine.run_settle(x, r, side, grid, None, 0.2, SETTLE_STEPS)
+    assert len(run.pairs) > 100  # the lattice touches (1 % overlaps)
+    assert _bits_equal(run.positions, device_states[f"{SETTLE}/{grid}/positions"])
+    assert _bits_equal(run.pairs, device_states[f"{SETTLE}/{grid}/pairs"])
+    assert run.rebuilds == int(device_states[f"{SETTLE}/{grid}/rebuilds"])
 
 
 def test_device_step_refuses_what_is_not_on_the_device():

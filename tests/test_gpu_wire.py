@@ -91,3 +91,36 @@ def test_bad_input_is_a_value_error_before_the_gpu() -> None:
     with pytest.raises(ValueError, match=r"positions\[1\] is not finite"):
         grainsim.Simulation.from_arrays([[0.005, 0.005, 0.005], [np.nan, 0, 0]], R, box=BOX,
                                         material=MAT, device="cuda")
+
+
+# ---- grainsim compare --device cuda -------------------------------------------------
+def test_compare_device_cuda_without_a_gpu_is_one_line(monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture,
+                                                       tmp_path) -> None:
+    from grainsim.cli import main
+
+    monkeypatch.setattr(availability, "cuda_status",
+                        lambda: (False, "no NVIDIA CUDA driver was found (libcuda is missing)"))
+    out = tmp_path / "x"
+    assert main(["compare", "--quick", "--device", "cuda", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err == ("grainsim: error: grainsim compare --device cuda needs a CUDA GPU, but no "
+                   "NVIDIA CUDA driver was found (libcuda is missing)\n")
+    assert not out.exists()  # refused before any work
+
+
+def test_compare_device_options_are_checked(capsys: pytest.CaptureFixture, tmp_path) -> None:
+    from grainsim.cli import main
+    from grainsim.study import SweepOptions
+    from grainsim.study.cases import validate_options
+
+    out = str(tmp_path / "x")
+    assert main(["compare", "--quick", "--device", "cuda", "--grids", "center",
+                 "hierarchical", "--out", out]) == 2
+    assert "grid 'hierarchical' does not run on the GPU (--device cuda)" in \
+        capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown device 'gpu'"):
+        validate_options(SweepOptions(device="gpu"))
+    with pytest.raises(SystemExit):
+        main(["compare", "--device", "tpu"])
+    assert "invalid choice: 'tpu'" in capsys.readouterr().err

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..contact import GRIDS
+from ..contact.find import DEVICES
 from ..packing import DISTRIBUTIONS, cube_side, random_radii
 from ..physics.materials import solid_volume
 
@@ -72,6 +73,7 @@ class SweepOptions:
     solid_fraction: float | None = None
     threads: int = 0
     seed: int = 0
+    device: str = "cpu"
 
     def resolved_solid_fraction(self) -> float:
         """The solid fraction in use: the option, or the scene's default."""
@@ -137,6 +139,9 @@ class Case:
         Solid volume / box volume of this case's particles.
     index : int
         Position in the sweep.
+    device : str
+        Where it runs, ``"cpu"`` or ``"cuda"`` (not in ``case_id``: the results
+        are the same bits).
     """
 
     case_id: str
@@ -154,6 +159,7 @@ class Case:
     box_side: float
     solid_fraction: float
     index: int = field(default=0, compare=False)
+    device: str = field(default="cpu", compare=False)
 
     @property
     def ratio(self) -> float:
@@ -196,6 +202,10 @@ def _is_real(value: object) -> bool:
 def _positive(name: str, value: float) -> None:
     if not (_is_real(value) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
+
+
+#: Grids that run on the GPU (``device="cuda"``), as :data:`grainsim.gpu.search.DEVICE_GRIDS`.
+CUDA_GRIDS = ("center", "overlap")
 
 
 def validate_options(options: SweepOptions) -> None:
@@ -271,6 +281,17 @@ def validate_options(options: SweepOptions) -> None:
         raise ValueError(f"threads must be an integer >= 0 (0: all), got {options.threads!r}")
     if not (_is_integer(options.seed) and options.seed >= 0):
         raise ValueError(f"seed must be an integer >= 0, got {options.seed!r}")
+    if options.device not in DEVICES:
+        raise ValueError(f"unknown device {options.device!r}; choose from {', '.join(DEVICES)}")
+    if options.device == "cuda":
+        off = [grid for grid in options.grids if grid not in CUDA_GRIDS]
+        if off:
+            raise ValueError(f"grid {off[0]!r} does not run on the GPU (--device cuda); "
+                             f"choose from {', '.join(CUDA_GRIDS)}")
+        # Last: every other option is checked with or without a GPU.
+        from ..gpu.availability import require_cuda
+
+        require_cuda("grainsim compare --device cuda")
 
 
 def _case_id(fields: dict) -> str:
@@ -323,7 +344,8 @@ def expand_cases(options: SweepOptions) -> list[Case]:
             raise ValueError(f"case rmin={a:g} rmax={b:g} ({distribution}): a sphere of radius "
                              f"{b:g} m does not fit its box of side {side:g} m; use more "
                              f"particles or a smaller rmax")
-        cases.append(Case(case_id=_case_id(fields), index=index, **fields))
+        cases.append(Case(case_id=_case_id(fields), index=index, device=options.device,
+                          **fields))
     return cases
 
 

@@ -48,23 +48,36 @@ class EngineRun:
 
 
 def settle_simulation(positions: np.ndarray, radii: np.ndarray, box_side: float, grid: str,
-                      cell_size: float | None, skin: float) -> Simulation:
-    """The settle scene's box, walls (open top), material and gravity around these spheres."""
+                      cell_size: float | None, skin: float,
+                      device: str = "cpu") -> Simulation:
+    """The settle scene's box, walls (open top), material and gravity around these spheres.
+
+    ``device="cuda"``: the steps run on the GPU (the same bits).
+    """
     box = (np.zeros(3), np.full(3, float(box_side)))
     return Simulation.from_arrays(positions, radii, box=box, walls=SETTLE_WALLS,
                                   material=SETTLE_MATERIAL, model="hertz", grid=grid,
-                                  cell_size=cell_size, skin=skin)
+                                  cell_size=cell_size, skin=skin, device=device)
 
 
 def run_settle(positions: np.ndarray, radii: np.ndarray, box_side: float, grid: str,
-               cell_size: float | None, skin: float, steps: int) -> EngineRun:
-    """Build a settle simulation, take its first pair list, then time ``steps`` steps."""
-    sim = settle_simulation(positions, radii, box_side, grid, cell_size, skin)
+               cell_size: float | None, skin: float, steps: int,
+               device: str = "cpu") -> EngineRun:
+    """Build a settle simulation, take its first pair list, then time ``steps`` steps.
+
+    On the GPU the clock stops once the steps' kernels are done: the final
+    state is read (downloaded) after it.
+    """
+    sim = settle_simulation(positions, radii, box_side, grid, cell_size, skin, device)
     sim.run(0)  # initial pair list and forces, outside the timed steps
     before = dict(sim.timings)
     rebuilds_before = sim.rebuilds
     t0 = time.perf_counter()
     sim.run(steps)
+    if device == "cuda":
+        from numba import cuda
+
+        cuda.synchronize()
     seconds = time.perf_counter() - t0
     phases = {name: sim.timings.get(name, 0.0) - before.get(name, 0.0)
               for name in ENGINE_PHASES}

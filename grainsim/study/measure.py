@@ -94,24 +94,24 @@ def _touching(contacts, positions: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return pairs[touching(positions, radii, pairs[:, 0], pairs[:, 1])]
 
 
-def _compile(scene: str, grid: str) -> None:
+def _compile(scene: str, grid: str, device: str = "cpu") -> None:
     """Compile (or load) a grid's kernels on a tiny scene, with and without a Verlet skin.
 
     This covers code paths the sweep's first case may not take (a skin, a
     pair list kept from step to step, radius classes of the cost model), so
     that no later case loads a kernel while it is timed.
     """
-    key = (scene, grid)
+    key = (scene, grid, device)
     if key in _compiled:
         return
     x = np.random.default_rng(0).random((64, 3)) * 8.0
     r = np.where(np.arange(64) % 2 == 0, 0.5, 0.3)  # two sizes: radius classes load too
     if scene == "detect":
-        find_contacts(x, r, grid=grid, margin=0.1)
+        find_contacts(x, r, grid=grid, margin=0.1, device=device)
     else:
         lattice = np.stack(np.meshgrid(*[np.arange(4) * 2.0 + 1.0] * 3), -1).reshape(-1, 3)
-        engine.run_settle(lattice, r, 9.0, grid, None, 0.1, 2)
-        engine.run_settle(lattice, r, 9.0, grid, None, 0.0, 2)
+        engine.run_settle(lattice, r, 9.0, grid, None, 0.1, 2, device)
+        engine.run_settle(lattice, r, 9.0, grid, None, 0.0, 2, device)
     _compiled.add(key)
 
 
@@ -135,8 +135,8 @@ def _warm_up(case: Case, variant: GridVariant, runner, positions: np.ndarray,
     bool
         Whether the warm-up ran (False: this grid was already warm at this N).
     """
-    _compile(case.scene, variant.grid)
-    key = (case.scene, variant.label, case.n)
+    _compile(case.scene, variant.grid, case.device)
+    key = (case.scene, variant.label, case.n, case.device)
     if key in _warmed:
         return False
     runner(case, variant, positions, radii)
@@ -151,7 +151,7 @@ def _run_detect(case: Case, variant: GridVariant, positions: np.ndarray, radii: 
     t0 = time.perf_counter()
     for _ in range(case.steps):
         contacts = find_contacts(positions, radii, grid=variant.grid, cell_size=cell,
-                                 margin=case.skin)
+                                 margin=case.skin, device=case.device)
         phases["grid_build"] += contacts.stats.get("build_seconds", 0.0)
     seconds = time.perf_counter() - t0
     phases["pair_search"] = seconds - phases["grid_build"]
@@ -163,7 +163,7 @@ def _run_dem(case: Case, variant: GridVariant, positions: np.ndarray, radii: np.
     """One repeat of the settle scene, then the grid's statistics on its final state."""
     cell = variant.cell_size(case.rmin)
     run = engine.run_settle(positions, radii, case.box_side, variant.grid, cell, case.skin,
-                            case.steps)
+                            case.steps, case.device)
     snapshot = build_grid(run.positions, radii, grid=variant.grid, cell_size=cell,
                           margin=case.skin).contacts()
     return run.seconds, run.phases, run.rebuilds, run.pairs, run.positions, snapshot.stats
@@ -232,7 +232,8 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
             "solid_fraction": case.solid_fraction, "grid": variant.grid,
             "grid_label": variant.label, "cell_size_m": stats.get("cell_size", ""),
             "cell_size_source": stats.get("cell_size_source", "default"),
-            "threads": used_threads, "threading_layer": layer, "host": platform.node(),
+            "threads": used_threads, "device": case.device, "threading_layer": layer,
+            "host": platform.node(),
             "other_load_cores": "" if load is None else round(load, 3),
             "time_per_step_s": step, "ns_per_particle_step": 1e9 * step / n,
             "rebuilds": rebuilds,

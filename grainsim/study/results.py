@@ -36,6 +36,7 @@ COLUMNS: dict[str, str] = {
     "cell_size_m": "cell edge used by the grid (m)",
     "cell_size_source": "where the cell size came from: default / cost model / given",
     "threads": "Numba threads used",
+    "device": "where the steps (settle) or searches (detect) ran: cpu or cuda",
     "threading_layer": "Numba threading layer in use (tbb, omp or workqueue)",
     "other_load_cores": "CPU cores kept busy by other processes while this grid's repeats "
                         "were timed (mean, from /proc/stat; blank where unknown or timed for "
