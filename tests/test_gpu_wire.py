@@ -7,6 +7,13 @@ step with the CPU is in ``tests/test_gpu_step.py`` (numba-cuda's simulator).
 
 from __future__ import annotations
 
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -124,3 +131,49 @@ def test_compare_device_options_are_checked(capsys: pytest.CaptureFixture, tmp_p
     with pytest.raises(SystemExit):
         main(["compare", "--device", "tpu"])
     assert "invalid choice: 'tpu'" in capsys.readouterr().err
+
+
+# ---- benchmarks/gpu.py ----------------------------------------------------------------
+BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "gpu.py"
+
+
+def _benchmark_module():
+    spec = importlib.util.spec_from_file_location("gpu_benchmark", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_benchmark_help_and_no_gpu_error(monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture, tmp_path) -> None:
+    bench = _benchmark_module()
+    with pytest.raises(SystemExit):
+        bench.main(["--help"])
+    assert "--bed-sizes" in capsys.readouterr().out
+    monkeypatch.setattr(availability, "cuda_status",
+                        lambda: (False, "the CUDA driver found no GPU on this machine"))
+    assert bench.main([str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err == ("benchmarks/gpu.py needs a CUDA GPU, but the CUDA "
+                                       "driver found no GPU on this machine\n")
+    assert not (tmp_path / "out").exists()
+    monkeypatch.delenv("NUMBA_ENABLE_CUDASIM", raising=False)
+    assert bench.main(["--simulate-smoke", str(tmp_path / "out")]) == 2
+    assert "simulator only" in capsys.readouterr().err
+
+
+def test_benchmark_smoke_under_the_simulator(tmp_path) -> None:
+    """Every part of the benchmark at tiny sizes, numba-cuda's simulator (times mean nothing)."""
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", NUMBA_DISABLE_JIT="1")
+    root = Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
+    run = subprocess.run([sys.executable, str(BENCHMARK), "--simulate-smoke", str(tmp_path)],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    result = json.loads((tmp_path / "gpu.json").read_text())
+    assert {row["grid"] for row in result["find_contacts"]} == {"center", "overlap"}
+    settle = result["step"]["settle"]
+    assert settle["gpu_equals_cpu"] and settle["gpu_run_to_run"] and settle["differing_keys"] == []
+    (row,) = result["step"]["bed"]
+    assert row["n"] == 64 and row["candidate_pairs"] == 144 and row["contacts"] == 144
+    assert {"integration_ns", "rebuild_ns", "walls_ns", "pairs_ns", "gather_ns"} <= set(row)
+    assert "| 64 |" in (tmp_path / "gpu.md").read_text()

@@ -29,6 +29,8 @@ device, where the ``carry`` kernel carries the history over.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -50,6 +52,8 @@ __all__ = ["DeviceStep"]
 #: Per-particle arrays of the step (internal order) kept on the device, double
 #: buffered: a step writes the spare set and commits by swapping.
 _STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
+#: Phases :meth:`DeviceStep.phase_seconds` reports, in step order.
+PHASES = ("integration", "rebuild", "walls", "pairs", "gather")
 #: Pair-list arrays on the device.
 _PAIRS = ("first", "second", "key_second", "start", "neighbor_start", "neighbor_entry",
           "shifts", "reference", "reference_images")
@@ -116,7 +120,39 @@ class DeviceStep:
         self._bad = self._to(np.zeros(1, np.int64))
         self._pairs = pairs
         self._upload_pairs(pairs, pairs.history)
+        self._events: list[tuple[str, Any, Any]] | None = None
         sim._attach_device(self)
+
+    # ---- timing (benchmarks) ----------------------------------------------------------
+    def time_phases(self, enabled: bool = True) -> None:
+        """Record CUDA events around each phase of every step from now on (or stop)."""
+        self._events = [] if enabled else None
+
+    @contextmanager
+    def _phase(self, name: str) -> Iterator[None]:
+        if self._events is None:
+            yield
+            return
+        start, stop = self._cuda.event(), self._cuda.event()
+        start.record()
+        yield
+        stop.record()
+        self._events.append((name, start, stop))
+
+    def phase_seconds(self) -> dict[str, float]:
+        """Seconds per phase of :data:`PHASES` since :meth:`time_phases` (or the last
+        call), from CUDA events; the host work of a rebuild is inside ``rebuild``."""
+        out = dict.fromkeys(PHASES, 0.0)
+        if self._events:
+            self._events[-1][2].synchronize()
+            for name, start, stop in self._events:
+                out[name] += start.elapsed_time(stop) / 1e3
+            self._events.clear()
+        return out
+
+    def device_bytes(self) -> int:
+        """Bytes of every array the step keeps on the device (state, spares, pair list)."""
+        return int(sum(a.nbytes for a in (*self._d.values(), *self._spare.values())))
 
     # ---- transfers --------------------------------------------------------------------
     def _to(self, array: np.ndarray) -> Any:
@@ -172,13 +208,14 @@ class DeviceStep:
         """One time step (the simulation's counters committed when it is sound)."""
         s, d, o, sc = self.sim, self._d, self._spare, self._scalars
         n = s.n
-        self._flags.copy_to_device(np.zeros(3, np.int64))
-        self._launch(kick_drift_kernel, n, d["x"], d["v"], d["w"], d["f"], d["t"],
-                     d["inv_mass"], d["inv_inertia"], d["active"], sc["dt"], d["lo"], d["hi"],
-                     d["open"], d["reference"], o["x"], d["half_v"], d["half_w"], o["active"],
-                     d["periodic"], d["lengths"], d["images"], d["reference_images"],
-                     o["images"], sc["threshold"], self._flags)
-        flags = self._flags.copy_to_host()
+        with self._phase("integration"):
+            self._flags.copy_to_device(np.zeros(3, np.int64))
+            self._launch(kick_drift_kernel, n, d["x"], d["v"], d["w"], d["f"], d["t"],
+                         d["inv_mass"], d["inv_inertia"], d["active"], sc["dt"], d["lo"],
+                         d["hi"], d["open"], d["reference"], o["x"], d["half_v"], d["half_w"],
+                         o["active"], d["periodic"], d["lengths"], d["images"],
+                         d["reference_images"], o["images"], sc["threshold"], self._flags)
+            flags = self._flags.copy_to_host()
         removed = None
         if flags[FLAG_LEFT]:
             # Rows that left in this step (the open-face code -2), internal order.
@@ -189,10 +226,11 @@ class DeviceStep:
         # are replaced, never written in place) is kept until the commit.
         before = (dict(d), dict(o), self._ids, self._pairs)
         perm = None
-        if rebuild:
-            perm = self._rebuild()
-        elif wrapped:
-            self._wraps(d["images"], o["images"])
+        with self._phase("rebuild"):
+            if rebuild:
+                perm = self._rebuild()
+            elif wrapped:
+                self._wraps(d["images"], o["images"])
         self._forces()
         bad = int(self._bad.copy_to_host()[0])
         if bad < n:
@@ -258,20 +296,32 @@ class DeviceStep:
 
     def _forces(self) -> None:
         """Walls, pairs (each once), then the per-particle sum and second half kick."""
-        s, d, o, sc = self.sim, self._d, self._spare, self._scalars
-        n = s.n
+        d, o, sc = self._d, self._spare, self._scalars
+        n = self.sim.n
         self._bad.copy_to_device(np.full(1, n, np.int64))
-        self._launch(walls_kernel, n, sc["model"], o["x"], d["half_v"], d["half_w"],
+        with self._phase("walls"):
+            self._walls()
+        with self._phase("pairs"):
+            self._pair_forces()
+        with self._phase("gather"):
+            self._launch(gather_kernel, n, d["neighbor_start"], d["neighbor_entry"],
+                         d["result"], o["x"], d["half_v"], d["half_w"], d["mass"],
+                         d["inv_mass"], d["inv_inertia"], o["active"], d["ids"],
+                         o["wall_flag"], d["wall_force"], d["wall_torque"], d["wall_ratio"],
+                         d["gravity"], sc["dt"], True, sc["max_overlap"], o["f"], o["t"],
+                         o["v"], o["w"], self._bad)
+
+    def _walls(self) -> None:
+        d, o, sc = self._d, self._spare, self._scalars
+        self._launch(walls_kernel, self.sim.n, sc["model"], o["x"], d["half_v"], d["half_w"],
                      d["radii"], d["mass"], d["types"], o["active"], d["lo"], d["hi"],
                      d["wall_axis"], d["wall_upper"], d["props"], sc["dt"], True,
                      d["wall_flag"], d["wall_buf"], o["wall_flag"], o["wall_buf"],
                      d["wall_force"], d["wall_torque"], d["wall_ratio"], sc["rolling"])
+
+    def _pair_forces(self) -> None:
+        d, o, sc = self._d, self._spare, self._scalars
         self._launch(pairs_kernel, len(self._pairs), sc["model"], d["first"], d["second"],
                      o["x"], d["half_v"], d["half_w"], d["radii"], d["pair_mass"], d["types"],
                      o["active"], d["props"], sc["dt"], True, d["history"], d["history_out"],
                      d["result"], d["shifts"], d["lengths"], sc["rolling"])
-        self._launch(gather_kernel, n, d["neighbor_start"], d["neighbor_entry"], d["result"],
-                     o["x"], d["half_v"], d["half_w"], d["mass"], d["inv_mass"],
-                     d["inv_inertia"], o["active"], d["ids"], o["wall_flag"], d["wall_force"],
-                     d["wall_torque"], d["wall_ratio"], d["gravity"], sc["dt"], True,
-                     sc["max_overlap"], o["f"], o["t"], o["v"], o["w"], self._bad)
