@@ -163,6 +163,7 @@ def test_benchmark_help_and_no_gpu_error(monkeypatch: pytest.MonkeyPatch,
 
 def test_benchmark_smoke_under_the_simulator(tmp_path) -> None:
     """Every part of the benchmark at tiny sizes, numba-cuda's simulator (times mean nothing)."""
+    pytest.importorskip("numba_cuda", reason="numba-cuda is not installed (pip install .[test])")
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", NUMBA_DISABLE_JIT="1")
     root = Path(__file__).resolve().parents[1]
     env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")])
