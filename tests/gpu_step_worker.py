@@ -6,7 +6,9 @@ shared physics functions as plain Python), from tests/test_gpu_step.py.  Each
 case runs as :data:`gpu_step_scenes.HOW` says.  The case
 :data:`gpu_step_scenes.FAILING` runs until its step fails; the step and
 particle of the error are saved with the state it kept.  ``CASE/writer`` holds
-the positions a writer read during the run (``restart`` cases).
+the positions a writer read during the run (``restart`` cases).  Every kernel
+launch is checked against the kernel's registered signatures (a GPU runs only
+those; the simulator would run any types): a mismatch fails the run.
 """
 
 from __future__ import annotations
@@ -48,7 +50,37 @@ def _run(case: str, steps: int, arrays: dict[str, np.ndarray]) -> Simulation:
     return again
 
 
+def check_launch_types() -> list[str]:
+    """Make every kernel launch check its arguments against the kernel's registered
+    signatures (what a GPU compiles; the simulator would run any types); returns the
+    list the mismatches are appended to."""
+    import numba
+    from numba.core import sigutils
+
+    from grainsim.gpu import kernels
+
+    mismatches: list[str] = []
+    original = kernels.Kernel.__getitem__
+
+    def checked(self, config):
+        launch = original(self, config)
+
+        def run(*args):
+            got = tuple(numba.typeof(getattr(a, "_ary", a)) for a in args)
+            wanted = [sigutils.normalize_signature(s)[0] for s in self.spec.signatures]
+            if got not in wanted:
+                mismatches.append(f"{self.spec.name}: launched with {got}, registered "
+                                  f"{wanted}")
+            launch(*args)
+
+        return run
+
+    kernels.Kernel.__getitem__ = checked
+    return mismatches
+
+
 def main(out: str, steps: int, cases: list[str]) -> None:
+    mismatches = check_launch_types()
     arrays: dict[str, np.ndarray] = {}
     for case in cases:
         t0 = time.perf_counter()
@@ -76,6 +108,9 @@ def main(out: str, steps: int, cases: list[str]) -> None:
                 arrays[f"{case}/{key}"] = np.asarray(value)
         print(f"{case}: {sim.step_count} steps, {sim.rebuilds} builds, {sim.left} left, "
               f"{time.perf_counter() - t0:.1f} s", flush=True)
+    if mismatches:  # a GPU would refuse these launches
+        sys.exit("launch types differ from the registered signatures:\n" +
+                 "\n".join(sorted(set(mismatches))))
     np.savez(out, **arrays)
 
 
