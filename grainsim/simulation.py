@@ -546,13 +546,6 @@ class Simulation:
         self.threads = validate_threads(threads)
         cell_size = validate_cell_size(cell_size)
         outlets = self._as_list(outlets, Outlet, "outlets")
-        if device == "cuda":
-            refused = _cuda_refusal(grid, outlets, insertions, meshes)
-            if refused:
-                raise NotImplementedError(refused)
-            from .gpu.availability import require_cuda
-
-            require_cuda('Simulation(device="cuda")')
 
         self._densities = np.array([m.density for m in materials])
         mass = sphere_mass(r, self._densities[type_of])
@@ -563,6 +556,13 @@ class Simulation:
         dt = validate_real(dt, "dt")
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
+        if device == "cuda":  # last: every ValueError comes first, with or without a GPU
+            refused = _cuda_refusal(grid, outlets, insertions, meshes)
+            if refused:
+                raise NotImplementedError(refused)
+            from .gpu.availability import require_cuda
+
+            require_cuda('Simulation(device="cuda")')
 
         self.device = device
         # device="cuda": the DeviceStep holding the state, and whether the host's

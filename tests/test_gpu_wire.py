@@ -98,6 +98,8 @@ def test_bad_input_is_a_value_error_before_the_gpu() -> None:
     with pytest.raises(ValueError, match=r"positions\[1\] is not finite"):
         grainsim.Simulation.from_arrays([[0.005, 0.005, 0.005], [np.nan, 0, 0]], R, box=BOX,
                                         material=MAT, device="cuda")
+    with pytest.raises(ValueError, match="dt must be positive"):
+        make(device="cuda", dt=-1.0)
 
 
 # ---- grainsim compare --device cuda -------------------------------------------------
