@@ -29,8 +29,10 @@ from grainsim.study.placement import settle_packing
 from grainsim.study.plots import phase_shares
 from grainsim.study.results import RUN_COLUMNS, TIMING_COLUMNS, read_rows
 
+# Both readings asked for: the settle scene's default is the ratio reading alone.
 SETTLE = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=300, steps=3,
-                      distributions=("uniform", "volume"), scene="settle")
+                      distributions=("uniform", "volume"), scene="settle",
+                      readings=("ratio", "box"))
 DETECT = SweepOptions(rmin=(0.2, 1.0), rmax=(1.0,), n=400, steps=2,
                       distributions=("uniform", "bidisperse", "lognormal"), scene="detect",
                       cell_sizes=("auto", "2"), skin=0.05)
@@ -97,11 +99,16 @@ def test_settle_csv_schema_and_values(settle_run):
     box = [r for r in rows if r["reading"] == "box"]
     for distribution in ("uniform", "volume"):
         assert len({r["box_side_m"] for r in box if r["distribution"] == distribution}) == 1
-    # the seed's point: many small spheres in a 2 rmax cell -> many more tests for center
-    volume10 = {r["grid_label"]: float(r["candidates_per_particle"]) for r in rows
+    # the seed's point: many small spheres in a 2 rmax cell -> the center grid's tests
+    # grow with rmax/rmin far faster than the overlap grid's (on this poured bed of 300:
+    # center 10.3 -> 97 per particle from ratio 1 to 10, overlap 21 -> 32)
+    def tests(ratio):
+        return {r["grid_label"]: float(r["candidates_per_particle"]) for r in rows
                 if r["reading"] == "ratio" and r["distribution"] == "volume"
-                and float(r["ratio"]) == pytest.approx(10)}
-    assert volume10["center"] > 3 * volume10["overlap"]
+                and float(r["ratio"]) == pytest.approx(ratio)}
+    one, ten = tests(1), tests(10)
+    assert ten["center"] > 5 * one["center"] and ten["overlap"] < 2 * one["overlap"]
+    assert ten["center"] > 2 * ten["overlap"]
 
 
 def test_detect_contacts_agree_with_brute_force(detect_run):
@@ -480,3 +487,14 @@ def test_options_of_the_wrong_type_are_value_errors_naming_the_option(field, val
     label = field.replace("_", " ")
     with pytest.raises(ValueError, match=label):
         validate_options(replace(SweepOptions(), **{field: value}))
+
+
+def test_default_readings_per_scene():
+    from grainsim.study.cases import READINGS
+    settle = SweepOptions(rmin=(0.1e-3, 1e-3), rmax=(1e-3,), n=300)
+    assert settle.resolved_readings() == ("ratio",)
+    assert {c.reading for c in expand_cases(settle)} == {"ratio"}
+    detect = dataclasses.replace(settle, scene="detect")
+    assert detect.resolved_readings() == READINGS
+    both = dataclasses.replace(settle, readings=("ratio", "box"))
+    assert {c.reading for c in expand_cases(both)} == {"ratio", "box"}

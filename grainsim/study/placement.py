@@ -258,6 +258,6 @@ def placement(scene: str) -> Placement:
     Examples
     --------
     >>> placement("settle").name
-    'random'
+    'poured'
     """
     return {"settle": SETTLE_PLACEMENT, "detect": DETECT_PLACEMENT}[scene]
