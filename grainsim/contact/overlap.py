@@ -247,18 +247,27 @@ def _count(positions, half_widths, origin, cell_size, slack, nx, ny, nz, ranges,
         counts[i] = total
 
 
+@njit(cache=True, inline="always")
+def fill_particle(i, ranges, offsets, nx, ny, keys, particle):
+    """Fill pass of particle ``i``: the key of every cell it overlaps, from its offset.
+
+    The body of :func:`_fill`, shared with the GPU kernel (one source).
+    """
+    e = offsets[i]
+    for iz in range(ranges[i, 2], ranges[i, 5] + 1):
+        for iy in range(ranges[i, 1], ranges[i, 4] + 1):
+            base = key_of_cell(0, iy, iz, nx, ny)  # key of the row's first cell
+            for ix in range(ranges[i, 0], ranges[i, 3] + 1):
+                keys[e] = base + ix
+                particle[e] = i
+                e += 1
+
+
 @njit(cache=True, parallel=True)
 def _fill(ranges, offsets, nx, ny, keys, particle):
     """Fill pass: the key of every cell each particle overlaps, at its offset."""
     for i in prange(ranges.shape[0]):
-        e = offsets[i]
-        for iz in range(ranges[i, 2], ranges[i, 5] + 1):
-            for iy in range(ranges[i, 1], ranges[i, 4] + 1):
-                base = key_of_cell(0, iy, iz, nx, ny)  # key of the row's first cell
-                for ix in range(ranges[i, 0], ranges[i, 3] + 1):
-                    keys[e] = base + ix
-                    particle[e] = i
-                    e += 1
+        fill_particle(i, ranges, offsets, nx, ny, keys, particle)
 
 
 @njit(cache=True, parallel=True)
@@ -270,17 +279,26 @@ def _gather_entries(order, keys, particle, positions, radii, ranges, entry_keys,
     particle data in input order.
     """
     for e in prange(order.shape[0]):
-        src = order[e]
-        i = particle[src]
-        entry_keys[e] = keys[src]
-        entry_particle[e] = i
-        entry_xyzr[0, e] = positions[i, 0]
-        entry_xyzr[1, e] = positions[i, 1]
-        entry_xyzr[2, e] = positions[i, 2]
-        entry_xyzr[3, e] = radii[i]
-        entry_lower[0, e] = ranges[i, 0]
-        entry_lower[1, e] = ranges[i, 1]
-        entry_lower[2, e] = ranges[i, 2]
+        gather_entry(e, order, keys, particle, positions, radii, ranges, entry_keys,
+                     entry_particle, entry_xyzr, entry_lower)
+
+
+@njit(cache=True, inline="always")
+def gather_entry(e, order, keys, particle, positions, radii, ranges, entry_keys,
+                 entry_particle, entry_xyzr, entry_lower):
+    """Entry ``e`` in cell order with a copy of its particle's data (body of
+    :func:`_gather_entries`, shared with the GPU kernel)."""
+    src = order[e]
+    i = particle[src]
+    entry_keys[e] = keys[src]
+    entry_particle[e] = i
+    entry_xyzr[0, e] = positions[i, 0]
+    entry_xyzr[1, e] = positions[i, 1]
+    entry_xyzr[2, e] = positions[i, 2]
+    entry_xyzr[3, e] = radii[i]
+    entry_lower[0, e] = ranges[i, 0]
+    entry_lower[1, e] = ranges[i, 1]
+    entry_lower[2, e] = ranges[i, 2]
 
 
 @njit(cache=True)

@@ -19,7 +19,7 @@ from numba import cuda
 
 from ..contact.center import cell_run
 from ..contact.layout import key_of_cell
-from ..contact.overlap import box_cells
+from ..contact.overlap import box_cells, fill_particle, gather_entry
 from .kernels import kernel
 from .rows import sort_row
 
@@ -57,14 +57,7 @@ def overlap_fill(ranges, offsets, nx, ny, keys, particle):
     i = cuda.grid(1)
     if i >= ranges.shape[0]:
         return
-    e = offsets[i]
-    for iz in range(ranges[i, 2], ranges[i, 5] + 1):
-        for iy in range(ranges[i, 1], ranges[i, 4] + 1):
-            base = key_of_cell(0, iy, iz, nx, ny)
-            for ix in range(ranges[i, 0], ranges[i, 3] + 1):
-                keys[e] = base + ix
-                particle[e] = i
-                e += 1
+    fill_particle(i, ranges, offsets, nx, ny, keys, particle)
 
 
 @kernel("void(int64[::1], int64[::1], int64[::1], float64[:, ::1], float64[::1], "
@@ -75,17 +68,8 @@ def overlap_gather(order, keys, particle, positions, radii, ranges, entry_keys,
     e = cuda.grid(1)
     if e >= order.shape[0]:
         return
-    src = order[e]
-    i = particle[src]
-    entry_keys[e] = keys[src]
-    entry_particle[e] = i
-    entry_xyzr[0, e] = positions[i, 0]
-    entry_xyzr[1, e] = positions[i, 1]
-    entry_xyzr[2, e] = positions[i, 2]
-    entry_xyzr[3, e] = radii[i]
-    entry_lower[0, e] = ranges[i, 0]
-    entry_lower[1, e] = ranges[i, 1]
-    entry_lower[2, e] = ranges[i, 2]
+    gather_entry(e, order, keys, particle, positions, radii, ranges, entry_keys,
+                 entry_particle, entry_xyzr, entry_lower)
 
 
 @kernel("void(float64[:, ::1], float64[::1], int64[:, ::1], int64[::1], int64[::1], "
