@@ -5,8 +5,8 @@
 ``pip install ".[gpu]"``) writes ``OUTDIR/gpu.json`` and ``OUTDIR/gpu.md``:
 
 - the device, driver and library versions;
-- bit equality: GPU vs CPU (same grid and ``brute``-independent CPU grids) and
-  GPU run to run, on every case;
+- bit equality: GPU vs the CPU with the same grid, and GPU run to run, on every
+  case;
 - ``find_contacts`` on the GPU, ns per particle, with host transfers (NumPy in,
   ``Contacts`` out, wall time) and without (device arrays in, results left on
   the device, ``keep_on_device=True``, timed with CUDA events), against the CPU

@@ -77,7 +77,12 @@ class _Geometry:
                           self.hi, self.slack, start, stop)
 
     def copy(self) -> _Geometry:
-        return _Geometry(self.vertices.copy(), self.tri_vertex)
+        """A copy of the arrays as they are (no geometry recomputed)."""
+        new = object.__new__(_Geometry)
+        new.tri_vertex = self.tri_vertex
+        for name in ("vertices", "x", "n", "bary", "lo", "hi", "slack"):
+            setattr(new, name, getattr(self, name).copy())
+        return new
 
 
 class MeshWalls:

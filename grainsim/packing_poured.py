@@ -1,4 +1,4 @@
-"""Poured beds: spheres dropped one at a time, each rolling to rest on three supports.
+"""Poured beds: spheres dropped one at a time, each rolling to rest on its supports.
 
 :func:`poured_packing` builds the bed a pour under gravity leaves, geometrically
 (sequential deposition; Visscher & Bolsterli 1972 for equal spheres, Jodrey &
@@ -17,8 +17,10 @@ random horizontal position above the bed and
    support that would have to pull is released, and the sphere rolls on the
    others.  A sphere on the floor rests.
 
-Every sphere therefore rests on at least three spheres or walls (or on the
-floor): the bed's spheres all touch, whatever the size distribution, as in a
+Every sphere therefore rests on its supports, its weight carried by them
+(``tests/test_poured.py`` checks it with non-negative least squares): three
+spheres or walls, two only at the lowest point of their circle, or the floor.
+The bed's spheres all touch, whatever the size distribution, as in a
 poured bed, unlike a packing relaxed to a target density without gravity,
 whose small spheres rattle in their cages.  Contacts are made at the distance
 ``r_i + r_j - max_overlap / 2 * min(r_i, r_j)`` (half the tolerance for
@@ -53,6 +55,7 @@ from numba import njit
 from .contact import find_contacts
 from .contact.validation import MAX_MAGNITUDE, validate_particles
 from .packing_dense import validate_seed_and_tolerance
+from .physics.materials import solid_volume
 
 __all__ = ["poured_packing", "MAX_EVENTS", "HEIGHT_MAP_CELLS", "DENSE_CELLS"]
 
@@ -74,7 +77,6 @@ _FLOOR = -5
 _EPS = 1e-12
 #: Relative tolerance of "touching now" (of the contact distance squared).
 _TOUCH = 1e-10
-_DEBUG = False
 
 
 # ---- the hashed grid of placed spheres --------------------------------------------------
@@ -565,7 +567,8 @@ def poured_packing(radii: Any, box: Any, *, seed: int = 0, max_overlap: float = 
     ``z+`` face only bounds the bed (it must hold it).  Algorithm and
     references: :mod:`grainsim.packing_poured`.  Equal spheres pour to a
     solid fraction near 0.58 (loose random packing), every sphere resting on
-    at least three others or walls, or on the floor.
+    three others or walls (two at the lowest point of their circle), or on
+    the floor.
 
     Parameters
     ----------
@@ -687,14 +690,13 @@ def poured_packing(radii: Any, box: Any, *, seed: int = 0, max_overlap: float = 
             worst = max(worst, float(np.max((pos[:, axis] - (hi[axis] - r)) / r)))
     stats.update(contacts_per_particle=2.0 * len(contacts) / n,
                  without_contact=int(n - touching.sum()), height=float(top),
-                 solid_fraction=float(np.sum(4.0 / 3.0 * np.pi * r ** 3)
-                                      / (extent[0] * extent[1] * (top - lo[2]))),
+                 solid_fraction=solid_volume(r) / float(extent[0] * extent[1] * (top - lo[2])),
                  worst_overlap=worst, events=events / n, unsettled=int(unsettled),
                  seconds=time.perf_counter() - t0)
     if top > hi[2]:
         raise ValueError(f"the poured bed rises to z = {top:g}, above the box's top "
                          f"{hi[2]:g}: use a taller box or fewer spheres")
-    if worst > max_overlap and not _DEBUG:
+    if worst > max_overlap:
         raise RuntimeError(f"poured_packing made an overlap of {worst:.3g} of the smaller radius "
                            f"(max_overlap={max_overlap:g}); please report this with the seed")
     return (pos, stats) if return_stats else pos

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from .contact import find_contacts
-from .contact.find import DEVICES, validate_grid
+from .contact.find import CUDA_GRIDS, DEVICES, validate_grid
 from .contact.layout import cell_keys_active
 from .contact.periodic import periodic_reach_check, validate_periodic, wrap_positions
 from .contact.touch import touching
@@ -249,9 +249,7 @@ def _without_frozen_pairs(pairs: np.ndarray, frozen: np.ndarray,
     return tuple(a[~both] for a in arrays)
 
 
-#: Grids whose pair search runs on the GPU (as :data:`grainsim.gpu.search.DEVICE_GRIDS`,
-#: which needs numba-cuda to import).
-_CUDA_GRIDS = ("center", "overlap")
+_CUDA_GRIDS = CUDA_GRIDS  # grids whose pair search runs on the GPU
 
 
 def _cuda_refusal(grid: str, outlets: Sequence[Any], insertions: Sequence[Any],
@@ -2076,7 +2074,7 @@ class Simulation:
         reordered = False
         rebuild = self.skin == 0.0 or moved > (0.5 * self.skin) ** 2 * _SKIN_SLACK
         if rebuild:
-            if self.reorder_every and (self.rebuilds % self.reorder_every == 0):
+            if self._reorder_due():
                 t0 = time.perf_counter()
                 perm = self._locality_order(x2, active2)
                 ids, radii, mass, types = ids[perm], radii[perm], mass[perm], types[perm]
@@ -2149,8 +2147,12 @@ class Simulation:
 
     def _sync_host(self) -> None:
         """Bring the device's state to the host (``device="cuda"``, when behind)."""
-        self._host_stale = False
         self._device.download()
+        self._host_stale = False   # only once the download has succeeded
+
+    def _reorder_due(self) -> bool:
+        """Whether this rebuild renumbers the particles in cell order (CPU and device)."""
+        return bool(self.reorder_every) and self.rebuilds % self.reorder_every == 0
 
     def _device_state(self) -> dict[str, np.ndarray]:
         """The state a step replaces, internal order (``f``, ``t``: the last step's)."""
@@ -2178,11 +2180,10 @@ class Simulation:
                    "periodic": bool(self._periodic.any())}
         return arrays, scalars
 
+    @_on_host
     def _device_pairs(self) -> PairList:
         """The pair list of the state, set up; the host's copy of the state made current
         (what a new DeviceStep uploads)."""
-        if self._host_stale:
-            self._sync_host()
         self._setup()
         return self._pairs
 
@@ -2196,7 +2197,7 @@ class Simulation:
         carries it over.
         """
         ids, radii, frozen, perm = self._ids, self._radii, self._frozen, None
-        if self.reorder_every and (self.rebuilds % self.reorder_every == 0):
+        if self._reorder_due():
             t0 = time.perf_counter()
             perm = self._locality_order(x, active)
             x, active, images = x[perm], active[perm], images[perm]

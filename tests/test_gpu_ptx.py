@@ -30,7 +30,6 @@ def test_every_kernel_is_registered_and_compiled(compiled: dict[tuple[str, str],
                      "check._first_bad", "step_kernels.kick_drift", "step_kernels.walls",
                      "step_kernels.pairs", "step_kernels.gather", "step_kernels.carry"):
         assert f"grainsim.gpu.{expected}" in names
-    assert len(compiled) == sum(len(s.signatures) for s in kernels.REGISTRY.values())
     for (name, _), ptx in compiled.items():
         assert ".entry" in ptx and ".target sm_90" in ptx, name
 

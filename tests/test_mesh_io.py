@@ -156,10 +156,17 @@ def _listed(pvd):
     return [e.get("file") for e in ET.parse(pvd).getroot().findall("./Collection/DataSet")]
 
 
-def test_a_static_mesh_is_written_once_and_listed_at_every_frame(tmp_path):
+def test_a_static_mesh_is_written_once_and_listed_at_every_frame(tmp_path, monkeypatch):
+    import grainsim.io.vtk as vtk_module
+
+    built = []
+    real = vtk_module.triangle_mesh
+    monkeypatch.setattr(vtk_module, "triangle_mesh",
+                        lambda sim, k: built.append(k) or real(sim, k))
     path = tmp_path / "drum.toml"
     path.write_text(SCENE.replace("MESH", STATIC))
     run_scene(path, directory=tmp_path / "out", quiet=True)
+    assert built == [0]        # written at the first frame only, not at steps 30 and 60
     out = tmp_path / "out"
     assert _listed(out / "mesh_drum.pvd") == ["mesh_drum.vtu"] * 3   # steps 0, 30, 60
     assert len(_listed(out / "particles.pvd")) == 3

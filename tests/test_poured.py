@@ -2,7 +2,7 @@
 
 Checked against brute force: every pair and wall with ``grid="brute"``, and every
 sphere's weight carried by compressive forces along its contact normals
-(non-negative least squares).  Densities and speed: ``benchmarks/packing.py``.
+(non-negative least squares).  Densities and speed: ``benchmarks/poured.py``.
 """
 
 from __future__ import annotations

@@ -88,6 +88,7 @@ from pathlib import Path
 import numpy as np
 
 import grainsim
+from grainsim.physics import materials
 
 #: sqrt(pi) Gamma(7/5) / Gamma(9/10): Hertz's duration integral, t_c = 2 I delta_max / v.
 HERTZ_DURATION = math.sqrt(math.pi) * math.gamma(1.4) / math.gamma(0.9)
@@ -144,7 +145,8 @@ def hertz_impact(m_eff: float, r_eff: float, y_eff: float, speed: float) -> dict
 
 
 def sphere_mass(mat: grainsim.Material, radius: float) -> float:
-    return 4.0 / 3.0 * math.pi * radius ** 3 * mat.density
+    """Mass of a sphere of ``mat``: the engine's own formula (``materials.sphere_mass``)."""
+    return float(materials.sphere_mass(radius, mat.density))
 
 
 def traced_impact(mat: grainsim.Material, radius: float, speed: float, *, wall: bool,

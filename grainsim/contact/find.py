@@ -55,6 +55,9 @@ def build_grid(positions: Any, radii: Any, *, grid: str = "center",
 
 #: Devices :func:`find_contacts` runs on.
 DEVICES = ("cpu", "cuda")
+#: Grids whose search runs on the GPU (``device="cuda"``); here, where importing needs
+#: no numba-cuda, so that the engine and the study check requests against one list.
+CUDA_GRIDS = ("center", "overlap")
 
 
 def find_contacts(positions: Any, radii: Any, *, grid: str = "center",

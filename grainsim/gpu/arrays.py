@@ -21,8 +21,8 @@ import numpy as np
 
 from .availability import simulator_enabled
 
-__all__ = ["as_device", "backend", "bounding_box", "exclusive_scan", "is_device_array",
-           "largest", "searchsorted_range", "stable_argsort", "to_host"]
+__all__ = ["as_device", "backend", "bounding_box", "empty", "exclusive_scan", "float_sum",
+           "is_device_array", "largest", "searchsorted_range", "stable_argsort", "to_host"]
 
 
 def is_device_array(value: Any) -> bool:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..contact.center import center_layout
+from ..contact.find import CUDA_GRIDS
 from ..contact.layout import GridLayout
 from ..contact.overlap import MAX_ENTRIES, overlap_layout
 from ..contact.pairs import Contacts
@@ -43,8 +44,8 @@ from .rows import DeviceContacts
 
 __all__ = ["DEVICE_GRIDS", "find_contacts_cuda"]
 
-#: Grids that run on the GPU.
-DEVICE_GRIDS = ("center", "overlap")
+#: Grids that run on the GPU (:data:`grainsim.contact.find.CUDA_GRIDS`).
+DEVICE_GRIDS = CUDA_GRIDS
 
 
 def _check_request(grid: str, periodic: Any) -> None:

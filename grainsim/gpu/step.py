@@ -38,6 +38,7 @@ import numpy as np
 from ..physics.contact_models import empty_pair_result
 from ..physics.history import PairList, apply_wraps
 from ..simulation import Simulation, _cuda_refusal
+from .arrays import as_device, empty
 from .availability import require_cuda
 from .kernels import launch_config
 from .step_kernels import FLAG_EXCEEDED, FLAG_LEFT, FLAG_WRAPPED
@@ -106,18 +107,18 @@ class DeviceStep:
         self._d: dict[str, Any] = {}
         self._spare: dict[str, Any] = {}
         for name, value in sim._device_state().items():
-            self._d[name] = self._to(value)
-            self._spare[name] = self._to(np.empty_like(value))
+            self._d[name] = as_device(value)
+            self._spare[name] = empty(value.shape, value.dtype)  # written before read
         self._upload_particles(sim._device_particles())
         n = sim.n
         for name, shape in (("half_v", (n, 3)), ("half_w", (n, 3)), ("wall_force", (n, 3)),
                             ("wall_torque", (n, 3)), ("wall_ratio", (n,))):
-            self._d[name] = self._to(np.empty(shape))
+            self._d[name] = empty(shape, np.float64)
         arrays, self._scalars = sim._device_constants()
         for name, value in arrays.items():
-            self._d[name] = self._to(value)
-        self._flags = self._to(np.zeros(3, np.int64))
-        self._bad = self._to(np.zeros(1, np.int64))
+            self._d[name] = as_device(value)
+        self._flags = as_device(np.zeros(3, np.int64))
+        self._bad = as_device(np.zeros(1, np.int64))
         self._pairs = pairs
         self._upload_pairs(pairs, pairs.history)
         self._events: list[tuple[str, Any, Any]] | None = None
@@ -155,22 +156,18 @@ class DeviceStep:
         return int(sum(a.nbytes for a in (*self._d.values(), *self._spare.values())))
 
     # ---- transfers --------------------------------------------------------------------
-    def _to(self, array: np.ndarray) -> Any:
-        return self._cuda.to_device(np.ascontiguousarray(array))
-
     def _upload_particles(self, particles: dict[str, np.ndarray]) -> None:
         self._ids = particles["ids"]  # host copy: the failure message's stable ids
         for name, value in particles.items():
-            self._d[name] = self._to(value)
+            self._d[name] = as_device(value)
 
     def _upload_pairs(self, pairs: PairList, history: Any) -> None:
         """Make ``pairs`` the device's list; ``history`` (host or device) its history."""
         for name in _PAIRS:
-            self._d[name] = self._to(getattr(pairs, name))
-        self._d["history"] = history if hasattr(history, "copy_to_host") else self._to(
-            history)
-        self._d["history_out"] = self._to(np.empty_like(pairs.history))
-        self._d["result"] = self._to(empty_pair_result(len(pairs)))
+            self._d[name] = as_device(getattr(pairs, name))
+        self._d["history"] = as_device(history)
+        self._d["history_out"] = empty(pairs.history.shape, pairs.history.dtype)
+        self._d["result"] = as_device(empty_pair_result(len(pairs)))
 
     def download(self) -> Simulation:
         """Write the device state into the simulation and return it."""
@@ -256,7 +253,7 @@ class DeviceStep:
         shifts = self._d["shifts"].copy_to_host()
         apply_wraps(before.copy_to_host(), after.copy_to_host(), pairs.neighbor_start,
                     pairs.neighbor_entry, shifts)
-        self._d["shifts"] = self._to(shifts)
+        self._d["shifts"] = as_device(shifts)
 
     def _search(self, positions: np.ndarray, radii: np.ndarray) -> Any:
         """The rebuild's pair search: on the device, or the CPU's with periodic axes."""
@@ -282,13 +279,13 @@ class DeviceStep:
             # This step's half-step velocities and the committed wall springs,
             # which this step's wall pass reads.
             for name in ("half_v", "half_w", "wall_buf", "wall_flag"):
-                d[name] = self._to(d[name].copy_to_host()[perm])
-            o["x"], o["active"] = self._to(x2[perm]), self._to(active2[perm])
-            o["images"] = self._to(images2[perm])
+                d[name] = as_device(d[name].copy_to_host()[perm])
+            o["x"], o["active"] = as_device(x2[perm]), as_device(active2[perm])
+            o["images"] = as_device(images2[perm])
             self._upload_particles(s._device_particles(perm))
-        history = self._to(new.history)
+        history = as_device(new.history)
         self._launch(carry_kernel, s.n, d["start"], d["key_second"], d["history"],
-                     self._to(old_index_of_id), self._to(new.start), self._to(new.key_second),
+                     as_device(old_index_of_id), as_device(new.start), as_device(new.key_second),
                      d["ids"], history)
         self._pairs = new
         self._upload_pairs(new, history)

@@ -162,10 +162,12 @@ class VTKWriter:
         static (one file, ``mesh_<name>.vtu``, listed at every time of its
         ``.pvd``) when the mesh does not move.
         """
-        self.series = [("particles", False)] + ([("contacts", False)] if self.contacts else [])
-        self.series += [(f"mesh_{name}", mesh.motion is None)
-                        for mesh, name in zip(sim.meshes, sim.mesh_names)]
+        self.series = self._base_series() + [
+            (f"mesh_{name}", mesh.motion is None) for mesh, name in zip(sim.meshes, sim.mesh_names)]
         return self.series
+
+    def _base_series(self) -> list[tuple[str, bool]]:
+        return [("particles", False)] + ([("contacts", False)] if self.contacts else [])
 
     def frame_files(self, step: int) -> list[str]:
         """Names of the files the index lists for the frame at ``step``."""
@@ -186,7 +188,8 @@ class VTKWriter:
         if self.contacts:
             written.append(self.directory / self.file_name("contacts", step))
             _atomic_write_mesh(written[1], contact_mesh(sim, forces))
-        self.prepare(sim)
+        if not self.series:   # a simulation's meshes are fixed: prepared once
+            self.prepare(sim)
         meshes = [series for series in self.series if series[0].startswith("mesh_")]
         for k, (kind, static) in enumerate(meshes):
             path = self.directory / self.file_name(kind, step, static)
@@ -203,8 +206,7 @@ class VTKWriter:
     def write_indices(self) -> None:
         """Rewrite ``particles.pvd`` (and ``contacts.pvd``, ``mesh_<name>.pvd``) from
         :attr:`entries`."""
-        for kind, static in self.series or [("particles", False)] + \
-                ([("contacts", False)] if self.contacts else []):
+        for kind, static in self.series or self._base_series():
             write_pvd(self.directory / f"{kind}.pvd",
                       [(time, self.file_name(kind, step, static))
                        for time, step in self.entries])

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..contact import GRIDS
-from ..contact.find import DEVICES
+from ..contact.find import CUDA_GRIDS, DEVICES
 from ..packing import DISTRIBUTIONS, cube_side, random_radii
 from ..physics.materials import solid_volume
 
@@ -224,8 +224,6 @@ def _positive(name: str, value: float) -> None:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
 
-#: Grids that run on the GPU (``device="cuda"``), as :data:`grainsim.gpu.search.DEVICE_GRIDS`.
-CUDA_GRIDS = ("center", "overlap")
 
 
 def validate_options(options: SweepOptions) -> None:

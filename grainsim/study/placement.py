@@ -211,8 +211,9 @@ def cell_order(positions: np.ndarray, radii: np.ndarray, side: float,
 def poured_bed(radii: np.ndarray, side: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """The settle scene's bed: the radii poured into the cube of side ``side`` (m).
 
-    :func:`grainsim.packing.poured_packing`: every sphere rests on three
-    others or walls (or on the floor), touching them by half of
+    :func:`grainsim.packing.poured_packing`: every sphere rests on its
+    supports (three spheres or walls, two at a circle's lowest point, or the
+    floor), touching them by half of
     :data:`~grainsim.study.cases.SETTLE_OVERLAP_TOLERANCE` of the smaller
     radius; the bed fills the lower part of the cube.  Listed in cell order
     (:func:`cell_order`).
