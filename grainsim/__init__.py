@@ -27,13 +27,14 @@ __version__ = "0.1.0"
 __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid",
            "OverlapGrid", "build_grid", "find_contacts", "__version__"]
 from . import scenes
-from .insertion import Insertion
-from .mesh import Mesh
-from .observables import ContactForces, Stress, WallForces
-from .outlets import Outlet, Removed
+from .sources.insertion import Insertion
+from .boundaries import mesh
+from .boundaries.mesh import Mesh
+from .engine.observables import ContactForces, Stress, WallForces
+from .sinks.outlets import Outlet, Removed
 from .physics import Material
 from .simulation import Simulation, SimulationError, WriterError
-from .triggers import Periodic, PeriodicTime, Trigger
+from .engine.triggers import Periodic, PeriodicTime, Trigger
 
 __all__ += ["ContactForces", "Insertion", "Material", "Mesh", "Outlet", "Periodic", "PeriodicTime",
             "Removed", "Simulation", "SimulationError", "Stress", "Trigger", "WallForces",

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .contact import GRIDS, find_contacts
 from .packing import DISTRIBUTIONS, random_packing
-from .threads import threads
+from .engine.threads import threads
 
 
 def _detect(args: argparse.Namespace) -> int:

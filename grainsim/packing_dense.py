@@ -81,7 +81,7 @@ from .contact.layout import cell_keys
 from .contact.validation import MAX_MAGNITUDE, validate_particles
 from .physics.materials import solid_volume
 from .physics.walls import FACES, Box
-from .threads import threads
+from .engine.threads import threads
 
 __all__ = ["dense_packing", "PackingError", "DEFAULT_MAX_ITERATIONS", "START_FRACTION",
            "GROW_BELOW", "GROWTH_MAX", "GROWTH_MIN", "MOMENTUM", "MAX_STEP", "HEADROOM",

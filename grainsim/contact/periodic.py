@@ -58,7 +58,8 @@ from .pairs import Contacts, empty_contacts
 from .validation import validate_cell_size, validate_margin, validate_particles
 
 __all__ = ["AXES", "validate_periodic", "validate_periodic_box", "check_inside",
-           "periodic_reach_check", "wrap_positions", "ghost_images", "PeriodicGrid"]
+           "periodic_reach_check", "wrap_positions", "ghost_images", "shifted_positions",
+           "PeriodicGrid"]
 
 #: Axis names, in order.
 AXES = ("x", "y", "z")
@@ -202,6 +203,29 @@ def wrap_positions(positions: Any, box: Any, periodic: Any) -> tuple[np.ndarray,
     return x, images
 
 
+def shifted_positions(positions: np.ndarray, shifts: np.ndarray, lengths: np.ndarray
+                      ) -> np.ndarray:
+    """Centres at a periodic image, ``x + s L`` (a copy; the addition skipped where s = 0).
+
+    The one rule for an image shift, used by the ghost images, the touching
+    test and the observables, so they agree to the bit.
+
+    Parameters
+    ----------
+    positions : (M, 3) float64
+    shifts : (M, 3) int64
+        Image shift of each row (0 along non-periodic axes).
+    lengths : (3,) float64
+        Box lengths of periodic axes.
+    """
+    out = np.array(positions, dtype=np.float64, copy=True)
+    for a in range(3):
+        moved = shifts[:, a] != 0
+        if moved.any():
+            out[moved, a] = out[moved, a] + shifts[moved, a] * lengths[a]
+    return out
+
+
 def ghost_images(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray, periodic: np.ndarray,
                  reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Images of the spheres within ``reach`` of a periodic face (edges, corners too).
@@ -239,13 +263,10 @@ def ghost_images(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray, periodic
         rows = np.flatnonzero(keep)
         if not rows.size:
             continue
-        g = positions[rows].copy()
-        for a in range(3):
-            if s[a]:
-                g[:, a] = g[:, a] + s[a] * length[a]
-        xs.append(g)
+        shift = np.tile(np.array(s, np.int64), (rows.size, 1))
+        xs.append(shifted_positions(positions[rows], shift, length))
         of.append(rows.astype(np.int64))
-        shifts.append(np.tile(np.array(s, np.int64), (rows.size, 1)))
+        shifts.append(shift)
     if not xs:
         return np.empty((0, 3)), np.empty(0, np.int64), np.empty((0, 3), np.int64)
     return np.concatenate(xs), np.concatenate(of), np.concatenate(shifts)

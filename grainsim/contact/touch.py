@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .periodic import shifted_positions
+
 __all__ = ["touching"]
 
 
@@ -53,13 +55,8 @@ def touching(positions: np.ndarray, radii: np.ndarray, first: np.ndarray,
     >>> touching(x, np.ones(3), np.array([0, 0]), np.array([1, 2])).tolist()
     [False, True]
     """
-    other = positions[second]
-    if shifts is not None:
-        other = other.copy()
-        for a in range(3):
-            moved = shifts[:, a] != 0
-            if moved.any():
-                other[moved, a] = other[moved, a] + shifts[moved, a] * lengths[a]
+    other = positions[second] if shifts is None else \
+        shifted_positions(positions[second], shifts, lengths)
     d = positions[first] - other
     squared = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]
     reach = (radii[first] + radii[second]) + margin

@@ -9,12 +9,12 @@ writers, checkpoints).  A step copies back three integer flags (particles
 beyond the Verlet-skin threshold, particles leaving, particles wrapped) and
 the bad-particle id; nothing else crosses unless one of them asks for it.
 
-It talks to the simulation only through a small seam of
-:class:`~grainsim.Simulation` methods (``_device_state``,
-``_device_particles``, ``_device_constants``, ``_device_pairs``,
-``_device_rebuild``, ``_commit_device_step``, ``_adopt_device_state``,
-``_failure``): the host keeps the particle constants, counters and removal
-records, committed at every sound step.
+It talks to the simulation's engine only through the seam of
+:mod:`grainsim.engine.device` (the state a step replaces, the particle
+constants of the registry, the constants, the rebuild, the commit and the
+adoption of the device's state): the host keeps the particle constants,
+counters and removal records, committed at every sound step.  It imports the
+engine, never :mod:`grainsim.simulation`.
 
 A pair-list rebuild (when the skin test asks for one) runs partly on the
 host: the new positions come to the host; the locality reorder (every
@@ -37,7 +37,8 @@ import numpy as np
 
 from ..physics.contact_models import empty_pair_result
 from ..physics.history import PairList, apply_wraps
-from ..simulation import Simulation, _cuda_refusal
+from ..engine import device as seam
+from ..engine.engine import Engine
 from .arrays import as_device, empty
 from .availability import require_cuda
 from .kernels import launch_config
@@ -86,15 +87,16 @@ class DeviceStep:
         Without numba-cuda, a driver or a GPU.
     """
 
-    def __init__(self, sim: Simulation, threads_per_block: int = 128) -> None:
-        if not isinstance(sim, Simulation):
+    def __init__(self, sim: Any, threads_per_block: int = 128) -> None:
+        engine = getattr(sim, "engine", None)
+        if not isinstance(engine, Engine):
             raise ValueError(f"sim must be a Simulation, got {type(sim).__name__}")
         if isinstance(threads_per_block, bool) or not (
                 isinstance(threads_per_block, (int, np.integer)) and
                 1 <= threads_per_block <= 1024):
             raise ValueError(f"threads_per_block must be an integer in [1, 1024], got "
                              f"{threads_per_block!r}")
-        refused = _cuda_refusal(sim.grid, sim.outlets, sim.insertions, sim.meshes)
+        refused = seam.cuda_refusal(sim.grid, sim.outlets, sim.insertions, sim.meshes)
         if refused:
             raise NotImplementedError(f"DeviceStep: {refused}")
         require_cuda("DeviceStep")
@@ -102,19 +104,21 @@ class DeviceStep:
 
         self._cuda = cuda
         self.sim = sim
+        self.engine = engine
         self.threads_per_block = int(threads_per_block)
-        pairs = sim._device_pairs()  # sets the simulation up (initial forces, CPU)
+        seam.host_current(engine)  # (set up at construction: initial forces, CPU)
+        pairs = engine.pairs
         self._d: dict[str, Any] = {}
         self._spare: dict[str, Any] = {}
-        for name, value in sim._device_state().items():
+        for name, value in seam.state(engine).items():
             self._d[name] = as_device(value)
             self._spare[name] = empty(value.shape, value.dtype)  # written before read
-        self._upload_particles(sim._device_particles())
-        n = sim.n
+        self._upload_particles(seam.particle_constants(engine))
+        n = engine.n
         for name, shape in (("half_v", (n, 3)), ("half_w", (n, 3)), ("wall_force", (n, 3)),
                             ("wall_torque", (n, 3)), ("wall_ratio", (n,))):
             self._d[name] = empty(shape, np.float64)
-        arrays, self._scalars = sim._device_constants()
+        arrays, self._scalars = seam.constants(engine)
         for name, value in arrays.items():
             self._d[name] = as_device(value)
         self._flags = as_device(np.zeros(3, np.int64))
@@ -122,7 +126,7 @@ class DeviceStep:
         self._pairs = pairs
         self._upload_pairs(pairs, pairs.history)
         self._events: list[tuple[str, Any, Any]] | None = None
-        sim._attach_device(self)
+        engine.stepper = self
 
     # ---- timing (benchmarks) ----------------------------------------------------------
     def time_phases(self, enabled: bool = True) -> None:
@@ -169,7 +173,7 @@ class DeviceStep:
         self._d["history_out"] = empty(pairs.history.shape, pairs.history.dtype)
         self._d["result"] = as_device(empty_pair_result(len(pairs)))
 
-    def download(self) -> Simulation:
+    def download(self) -> Any:
         """Write the device state into the simulation and return it."""
         d = self._d
         state = {name: d[name].copy_to_host() for name in _STATE}
@@ -178,7 +182,7 @@ class DeviceStep:
         pairs.history = d["history"].copy_to_host()
         pairs.shifts = d["shifts"].copy_to_host()
         pairs.pair_result = d["result"].copy_to_host()
-        self.sim._adopt_device_state(state, walls, pairs)
+        seam.adopt_state(self.engine, state, walls, pairs)
         return self.sim
 
     # ---- stepping ---------------------------------------------------------------------
@@ -203,8 +207,8 @@ class DeviceStep:
 
     def step(self) -> None:
         """One time step (the simulation's counters committed when it is sound)."""
-        s, d, o, sc = self.sim, self._d, self._spare, self._scalars
-        n = s.n
+        e, d, o, sc = self.engine, self._d, self._spare, self._scalars
+        n = e.n
         with self._phase("integration"):
             self._flags.copy_to_device(np.zeros(3, np.int64))
             self._launch(kick_drift_kernel, n, d["x"], d["v"], d["w"], d["f"], d["t"],
@@ -240,12 +244,12 @@ class DeviceStep:
             o.clear()
             o.update(before[1])
             self._ids, self._pairs = before[2], before[3]
-            raise s._failure(bad, x2, v2, w2, ids, active2)
+            raise e.failure(bad, x2, v2, w2, ids)
         # ---- commit: swap the state sets, the history buffers ----------------------
         for name in _STATE:
             d[name], o[name] = o[name], d[name]
         d["history"], d["history_out"] = d["history_out"], d["history"]
-        s._commit_device_step(perm, removed, rebuild, int(flags[FLAG_LEFT]))
+        seam.commit_step(e, perm, removed, rebuild, int(flags[FLAG_LEFT]))
 
     def _wraps(self, before: Any, after: Any) -> None:
         """The pair shifts of the wrapped particles (host: the CPU's serial pass)."""
@@ -257,13 +261,13 @@ class DeviceStep:
 
     def _search(self, positions: np.ndarray, radii: np.ndarray) -> Any:
         """The rebuild's pair search: on the device, or the CPU's with periodic axes."""
-        s = self.sim
+        nb = self.engine.neighbours
         if self._scalars["periodic"]:
-            return s._search_pairs(positions, radii)
+            return nb.search(positions, radii)
         from ..contact import find_contacts
 
-        return find_contacts(positions, radii, grid=s.grid, cell_size=s.cell_size,
-                             margin=s.skin, device="cuda")
+        return find_contacts(positions, radii, grid=nb.grid, cell_size=nb.cell_size,
+                             margin=nb.skin, device="cuda")
 
     def _rebuild(self) -> np.ndarray | None:
         """A new pair list (see the module notes), its history carried on the device.
@@ -271,10 +275,10 @@ class DeviceStep:
         Returns the locality reorder's permutation (None without one); after a
         reorder every per-particle array on the device is replaced, permuted.
         """
-        s, d, o = self.sim, self._d, self._spare
+        e, d, o = self.engine, self._d, self._spare
         x2, active2, images2 = (o[k].copy_to_host() for k in ("x", "active", "images"))
-        old_index_of_id = s._internal_index()
-        perm, new = s._device_rebuild(x2, active2, images2, self._search)
+        old_index_of_id = e.particles.internal_index()
+        perm, new = seam.rebuild(e, x2, active2, images2, self._search)
         if perm is not None:
             # This step's half-step velocities and the committed wall springs,
             # which this step's wall pass reads.
@@ -282,9 +286,9 @@ class DeviceStep:
                 d[name] = as_device(d[name].copy_to_host()[perm])
             o["x"], o["active"] = as_device(x2[perm]), as_device(active2[perm])
             o["images"] = as_device(images2[perm])
-            self._upload_particles(s._device_particles(perm))
+            self._upload_particles(seam.particle_constants(e, perm))
         history = as_device(new.history)
-        self._launch(carry_kernel, s.n, d["start"], d["key_second"], d["history"],
+        self._launch(carry_kernel, e.n, d["start"], d["key_second"], d["history"],
                      as_device(old_index_of_id), as_device(new.start), as_device(new.key_second),
                      d["ids"], history)
         self._pairs = new
@@ -294,7 +298,7 @@ class DeviceStep:
     def _forces(self) -> None:
         """Walls, pairs (each once), then the per-particle sum and second half kick."""
         d, o, sc = self._d, self._spare, self._scalars
-        n = self.sim.n
+        n = self.engine.n
         self._bad.copy_to_device(np.full(1, n, np.int64))
         with self._phase("walls"):
             self._walls()
@@ -310,7 +314,7 @@ class DeviceStep:
 
     def _walls(self) -> None:
         d, o, sc = self._d, self._spare, self._scalars
-        self._launch(walls_kernel, self.sim.n, sc["model"], o["x"], d["half_v"], d["half_w"],
+        self._launch(walls_kernel, self.engine.n, sc["model"], o["x"], d["half_v"], d["half_w"],
                      d["radii"], d["mass"], d["types"], o["active"], d["lo"], d["hi"],
                      d["wall_axis"], d["wall_upper"], d["props"], sc["dt"], True,
                      d["wall_flag"], d["wall_buf"], o["wall_flag"], o["wall_buf"],

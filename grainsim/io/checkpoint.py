@@ -47,9 +47,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
-from ..insertion import Insertion
-from ..mesh import Mesh
-from ..outlets import Outlet
+from ..sources.insertion import Insertion
+from ..boundaries.mesh import Mesh
+from ..sinks.outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
 from .errors import SceneError

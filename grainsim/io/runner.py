@@ -48,9 +48,9 @@ import numba
 from tqdm import tqdm
 
 from ..simulation import PHASES, Simulation
-from ..threads import max_threads
-from ..threads import threads as thread_count
-from ..triggers import Periodic
+from ..engine.threads import max_threads
+from ..engine.threads import threads as thread_count
+from ..engine.triggers import Periodic
 from .checkpoint import CheckpointWriter, read_checkpoint
 from .errors import SceneError
 from .files import atomic_path

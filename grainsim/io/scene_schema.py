@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from ..insertion import Insertion
-from ..mesh import Mesh
-from ..observables import validate_region
-from ..outlets import Outlet
+from ..sources.insertion import Insertion
+from ..boundaries.mesh import Mesh
+from ..engine.observables import validate_region
+from ..sinks.outlets import Outlet
 from ..physics import FACES, Material
 from ..scenes import lattice_shape, lattice_spacing
 from .errors import SceneError
@@ -591,7 +591,7 @@ def mesh_from_spec(spec: dict, materials: dict) -> Mesh:
 
     ``materials`` maps material names to :class:`Material` keyword dicts.
     """
-    from .. import mesh as shapes
+    from ..boundaries import mesh as shapes
 
     material = Material(**materials[spec["material"]]) if "material" in spec else None
     tolerance = spec.get("merge_tolerance")

@@ -33,7 +33,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 
-from ..observables import ContactForces
+from ..engine.observables import ContactForces
 from ..simulation import Simulation
 from .files import atomic_path
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from ..contact import build_grid, find_contacts
 from ..contact.touch import touching
-from ..threads import max_threads
-from ..threads import threads as numba_threads
+from ..engine.threads import max_threads
+from ..engine.threads import threads as numba_threads
 from . import engine
 from .cases import Case, GridVariant
 from .placement import placement

@@ -34,11 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from .contact import find_contacts
-from .contact.validation import validate_real
-from .observables import validate_region
-from .packing import DISTRIBUTIONS, random_radii
-from .physics.materials import sphere_mass
+from ..contact import find_contacts
+from ..contact.validation import validate_real
+from ..engine.naming import check_word
+from ..engine.observables import validate_region
+from ..packing import DISTRIBUTIONS, random_radii
+from ..physics.materials import sphere_mass
 
 __all__ = ["Insertion"]
 
@@ -148,10 +149,7 @@ class Insertion:
                 or attempts < 1:
             raise ValueError(f"attempts must be an integer >= 1, got {attempts!r}")
         self.attempts = int(attempts)
-        if name is not None and (not isinstance(name, str) or not name
-                                 or not all(c.isalnum() or c in "_-" for c in name)):
-            raise ValueError(f"insertion name must be a non-empty word (letters, digits, _ "
-                             f"or -), got {name!r}")
+        check_word("insertion", name)
         self.name = name
         if 2.0 * self.radius_range[1] >= float(np.min(self.hi - self.lo)):
             raise ValueError(f"the region {self.lo.tolist()} - {self.hi.tolist()} is too small "

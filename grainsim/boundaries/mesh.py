@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .physics.materials import Material
+from ..physics.materials import Material
 
 __all__ = ["Mesh", "Motion", "cylinder", "funnel", "plate_with_hole"]
 
@@ -350,7 +350,7 @@ class Mesh:
         if not self.moves:
             out[:] = self.vertices
             return
-        from .physics.triangles import rigid_motion
+        from ..physics.triangles import rigid_motion
 
         m = self.motion
         rotation = m.rotation(t) if m.rotates else np.eye(3)

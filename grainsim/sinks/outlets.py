@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from .observables import validate_region
+from ..engine.naming import check_word
+from ..engine.observables import validate_region
 
 __all__ = ["Outlet", "Removed", "mark_inside"]
 
@@ -56,10 +57,7 @@ class Outlet:
             raise ValueError("an Outlet needs a region (lo, hi)")
         self.lo = np.ascontiguousarray(bounds[0])
         self.hi = np.ascontiguousarray(bounds[1])
-        if name is not None and (not isinstance(name, str) or not name
-                                 or not all(c.isalnum() or c in "_-" for c in name)):
-            raise ValueError(f"outlet name must be a non-empty word (letters, digits, _ or -), "
-                             f"got {name!r}")
+        check_word("outlet", name)
         self.name = name
 
     def config(self) -> dict[str, Any]:

@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from .contact.triangles import TriangleGrid
-from .mesh import Mesh
-from .physics.materials import Material, pair_tables
-from .physics.triangles import (
+from ..contact.triangles import TriangleGrid
+from ..engine.neighbours import SkinRule
+from ..physics.materials import Material, pair_tables
+from ..physics.triangles import (
     RESULT_COLUMNS,
     candidate_distances,
     feature_flags,
@@ -43,6 +43,7 @@ from .physics.triangles import (
     mesh_elastic_energy,
     triangle_geometry,
 )
+from .mesh import Mesh
 
 __all__ = ["MeshWalls", "MESH_STATE_ARRAYS"]
 
@@ -52,7 +53,6 @@ MESH_STATE_ARRAYS = {
     "mesh_contacts": ("i", ("C", 2)), "mesh_springs": ("f", ("C", 3)),
     "mesh_results": ("f", ("C", RESULT_COLUMNS)), "mesh_reference": ("f", ("U", 3)),
 }
-_SKIN_SLACK = 1.0 - 1e-6
 
 
 class _Geometry:
@@ -132,6 +132,8 @@ class MeshWalls:
                 raise ValueError(f"model='linear' needs normal_stiffness and "
                                  f"tangential_stiffness on mesh {name!r}'s material")
         self.skin = float(skin)
+        self.skin_rule = SkinRule(skin)
+        self.state_keys = MESH_STATE_ARRAYS
         nv = [len(m.vertices) for m in meshes]
         self.vertex_offset = np.concatenate([[0], np.cumsum(nv)]).astype(np.int64)
         nt = [len(m.triangles) for m in meshes]
@@ -160,6 +162,7 @@ class MeshWalls:
         self._cur = self._ref
         self.grid = TriangleGrid(1.0)
         self._binned_cell: float | None = None
+        self._binned_geometry: _Geometry | None = None
         self._pairs_seen: Any = None
         # Committed candidate list (internal order of the last build) and its results.
         self._ids_at_build = np.empty(0, np.int64)
@@ -171,9 +174,6 @@ class MeshWalls:
 
     def __bool__(self) -> bool:
         return bool(self.meshes)
-
-    def __len__(self) -> int:
-        return len(self.meshes)
 
     # ---- geometry -------------------------------------------------------------------
     def _vertices(self, t: float) -> np.ndarray:
@@ -207,16 +207,16 @@ class MeshWalls:
     def _moved_beyond_skin(self) -> bool:
         if not any(self.moving):
             return False
-        limit = (0.5 * self.skin) ** 2 * _SKIN_SLACK
         for k in range(len(self.meshes)):
-            if self.moving[k] and max_displacement_sq(
+            if self.moving[k] and self.skin_rule.exceeded(max_displacement_sq(
                     self._cur.vertices, self.reference, self.vertex_offset[k],
-                    self.vertex_offset[k + 1]) > limit:
+                    self.vertex_offset[k + 1])):
                 return True
         return False
 
     # ---- placement ------------------------------------------------------------------
-    def check_placement(self, positions, radii, max_overlap: float) -> None:
+    def check_placement(self, positions: np.ndarray, radii: np.ndarray,
+                        max_overlap: float) -> None:
         """Initial overlaps with the meshes within ``max_overlap`` of the radius."""
         if not self.meshes or len(radii) == 0:
             return
@@ -251,13 +251,19 @@ class MeshWalls:
                                 geometry.bary, geometry.lo, geometry.hi, geometry.slack)
 
     # ---- the force pass -------------------------------------------------------------
-    def add_forces(self, model_code, positions, velocities, omegas, radii, masses, types,
-                   active, ids, pairs, t, dt, update, wall_flag, wall_springs, wall_force,
-                   wall_torque, wall_ratio, timings) -> None:
-        """Mesh forces of one evaluation at time ``t``, added to the walls' totals.
+    def add_forces(self, ev: Any) -> None:
+        """Mesh forces of one evaluation (:class:`~grainsim.boundaries.Evaluation`) at its
+        time, added to the boundaries' per-particle totals.
 
         The new candidate list, springs and results are pending until :meth:`commit`.
         """
+        if not self.meshes:
+            return
+        model_code, positions, velocities, omegas = ev.model, ev.positions, ev.velocities, \
+            ev.omegas
+        radii, masses, types, active, ids, pairs = ev.radii, ev.masses, ev.types, ev.active, \
+            ev.ids, ev.pairs
+        t, dt, update = ev.t, ev.dt, ev.update
         t0 = _time.perf_counter()
         self._move_to(t)
         start, tri, history_in = self.cand_start, self.cand_tri, self.history
@@ -289,11 +295,11 @@ class MeshWalls:
                             active, start, tri, g.x, g.n, g.bary, self.tri_vertex,
                             self.tri_mesh, self.edge_active, self.corner_active, vel, omega,
                             center, self.props, dt, update, history_in, history_out, status,
-                            result, wall_flag, wall_springs, wall_force, wall_torque,
-                            wall_ratio)
+                            result, ev.wall_flag_out, ev.wall_out, ev.force, ev.torque,
+                            ev.ratio)
         self._pending = (pairs, reference, ref_geometry, ids_at_build, start, tri, history_out,
                          result)
-        timings["meshes"] += _time.perf_counter() - t0
+        ev.timings["meshes"] += _time.perf_counter() - t0
 
     def _carry(self, start: np.ndarray, tri: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """Springs of the new candidates from the committed list, matched by stable key."""
@@ -315,6 +321,18 @@ class MeshWalls:
         hit = old_key[pos] == new_key
         out[hit] = old_hist[pos[hit]]
         return out
+
+    def particles_grown(self, old: int, new: int) -> None:
+        """Particles ``old .. new - 1`` were appended (stable ids = rows): no candidates yet.
+
+        The committed candidate list keeps one CSR row per particle, which the
+        kernels read without bounds checks (the next evaluation searches again:
+        the pair list was rebuilt).
+        """
+        self.cand_start = np.concatenate([self.cand_start,
+                                          np.full(new - old, self.cand_start[-1], np.int64)])
+        self._ids_at_build = np.concatenate([self._ids_at_build,
+                                             np.arange(old, new, dtype=np.int64)])
 
     def commit(self) -> None:
         """Make the last evaluation's candidates, springs and results the current ones."""
@@ -359,20 +377,25 @@ class MeshWalls:
         return np.bincount(self.tri_mesh[self.cand_tri[touch]],
                            minlength=len(self.meshes)).astype(np.int64)
 
-    def elastic_energy(self, model_code, order, positions, radii, types, active,
-                       t: float) -> float:
-        """Energy (J) in the mesh contacts of the last evaluation, the meshes at time ``t``."""
+    def elastic_energy(self, particles: Any, model_code: int, props: np.ndarray, t: float,
+                       order: np.ndarray) -> float:
+        """Energy (J) in the mesh contacts of the last evaluation, the meshes at time ``t``
+        (``props`` unused: each mesh has its own tables)."""
         if not self.meshes or len(self.cand_tri) == 0:
             return 0.0
+        if len(self.cand_start) != particles.n + 1:  # the kernel does not check bounds
+            raise RuntimeError("mesh candidate list out of step with the particles")
         self._move_to(t)
         g = self._cur
-        return float(mesh_elastic_energy(model_code, order, positions, radii, types, active,
+        p = particles
+        return float(mesh_elastic_energy(model_code, order, p["x"], p["radii"], p["types"],
+                                         p["active"],
                                          self.cand_start, self.cand_tri, g.x, g.n, g.bary,
                                          self.tri_mesh, self.result, self.props,
                                          self.history))
 
     # ---- state ----------------------------------------------------------------------
-    def state_arrays(self) -> dict[str, np.ndarray]:
+    def state_arrays(self, particles: Any = None) -> dict[str, np.ndarray]:
         """The mesh keys of a state dict (rows sorted by stable id, then triangle)."""
         owner = np.repeat(self._ids_at_build, np.diff(self.cand_start)) \
             if len(self.cand_tri) else np.empty(0, np.int64)
@@ -401,8 +424,10 @@ class MeshWalls:
         if np.any((touch != 0.0) & (touch != 1.0)):
             raise ValueError("state['mesh_results'][:, 6] must be 0 or 1")
 
-    def load_state(self, arrays: dict[str, np.ndarray], ids: np.ndarray, pairs: Any) -> None:
-        """Take the mesh keys of a (validated) state; ``ids`` is the new internal order."""
+    def load_state(self, arrays: dict[str, np.ndarray], particles: Any, pairs: Any) -> None:
+        """Take the mesh keys of a (validated) state into the internal order
+        ``particles["ids"]``."""
+        ids = particles["ids"]
         contacts = arrays["mesh_contacts"]
         n = len(ids)
         index = np.empty(n, np.int64)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .contact.validation import validate_real
+from ..contact.validation import validate_real
 
 __all__ = ["Trigger", "Periodic", "PeriodicTime"]
 

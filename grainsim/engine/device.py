@@ -1,0 +1,127 @@
+"""The engine's seam for a device stepper (:class:`grainsim.gpu.step.DeviceStep`).
+
+A device stepper keeps the step's state (:data:`DEVICE_STATE`) on the device;
+the host keeps the particle constants, the counters and the removal records
+up to date at every commit, and takes the state back with
+:func:`adopt_state`.  Nothing here imports the GPU code: the stepper is chosen
+by :class:`grainsim.Simulation` when the simulation is built (``device=``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..contact.find import CUDA_GRIDS
+
+__all__ = ["DEVICE_STATE", "adopt_state", "commit_step", "constants", "cuda_refusal", "host_current",
+           "particle_constants", "rebuild", "state"]
+
+#: Per-particle state a device step replaces (internal order), double buffered there.
+DEVICE_STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
+
+
+def cuda_refusal(grid: str, outlets: Sequence[Any], insertions: Sequence[Any],
+                 meshes: Sequence[Any]) -> str:
+    """Why ``device="cuda"`` cannot run this configuration ("" when it can)."""
+    for feature, present in (("meshes", bool(meshes)), ("insertions", bool(insertions)),
+                             ("outlets", bool(outlets))):
+        if present:
+            return (f'{feature} do not run on the GPU yet (device="cuda"); use '
+                    f'device="cpu"')
+    if grid not in CUDA_GRIDS:
+        return (f'grid={grid!r} does not run on the GPU yet: device="cuda" supports '
+                f'grid={" or ".join(repr(g) for g in CUDA_GRIDS)}')
+    return ""
+
+
+def state(engine: Any) -> dict[str, np.ndarray]:
+    """The state a step replaces, internal order (``f``, ``t``: the last step's)."""
+    return engine.particles.select(DEVICE_STATE)
+
+
+def particle_constants(engine: Any, perm: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per-particle constants the device reads (permuted by ``perm`` if given)."""
+    p = engine.particles
+    extra = {"pair_mass": engine.pair_masses(p["mass"], p["inv_mass"])}
+    return p.device_arrays(perm, extra)
+
+
+def constants(engine: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Arrays and scalars every step reads, none of them per particle."""
+    e = engine
+    box = e.box
+    arrays = {"props": e.props, "lo": box.lo, "hi": box.hi, "wall_axis": box.wall_axis,
+              "wall_upper": box.wall_upper, "open": e.open_faces, "periodic": e.periodic,
+              "lengths": e.lengths, "gravity": e.gravity}
+    rule = e.neighbours.skin_rule
+    scalars = {"model": e.model_code, "rolling": e.rolling, "dt": e.dt,
+               "max_overlap": e.max_overlap, "every_step": rule.every_step,
+               "threshold": rule.threshold, "periodic": bool(e.periodic.any())}
+    return arrays, scalars
+
+
+def rebuild(engine: Any, x: np.ndarray, active: np.ndarray, images: np.ndarray,
+            search: Callable[[np.ndarray, np.ndarray], Any]) -> tuple[np.ndarray | None, Any]:
+    """The CPU step's rebuild, nothing committed: ``(perm, pairs)``.
+
+    ``perm`` is the locality reorder due at this rebuild (None if none); the
+    new list is over ``x[perm]`` (or ``x``), without history: the device
+    carries it over.
+    """
+    e = engine
+    p, nb = e.particles, e.neighbours
+    ids, radii, frozen, perm = p["ids"], p["radii"], p["frozen"], None
+    if nb.reorder_due():
+        t0 = time.perf_counter()
+        perm = nb.locality_order(x, active, radii)
+        x, active, images = x[perm], active[perm], images[perm]
+        ids, radii, frozen = ids[perm], radii[perm], frozen[perm]
+        e.timings["reorder"] += time.perf_counter() - t0
+    return perm, nb.build(x, active, ids, radii, images, frozen, None, search=search)
+
+
+def commit_step(engine: Any, perm: np.ndarray | None, left_rows: np.ndarray | None,
+                rebuilt: bool, left: int) -> None:
+    """Commit a sound device step on the host: constants, removals, counters.
+
+    ``left_rows``: internal rows (before ``perm``) that left through an open face.
+    """
+    e = engine
+    p, nb = e.particles, e.neighbours
+    if left_rows is not None:
+        records, _ = e.sinks.recorded(p, left_rows, np.full(len(left_rows), -2, np.int64),
+                                      e.step_count + 1)
+        p.commit(records)
+    if perm is not None:
+        p.commit(p.permuted(perm, p.select(p.names("constant", "record"))))
+        nb.reorders += 1
+    if rebuilt:
+        nb.rebuilds += 1
+    e.left += int(left)
+    e.step_count += 1
+    e.time = e.step_count * e.dt
+    e.host_stale = True
+    e.state_changed()
+
+
+def adopt_state(engine: Any, arrays: Mapping[str, np.ndarray],
+                wall_totals: Mapping[str, np.ndarray], pairs: Any) -> None:
+    """Take the device's state (host copies of :func:`state`'s arrays), the walls'
+    per-particle totals (``force``, ``torque``, ``ratio``) and the pair list with its
+    committed history and results."""
+    p = engine.particles
+    p.load(dict(arrays))
+    p.load({f"wall_{name}": value for name, value in wall_totals.items()})
+    engine.neighbours.adopt(pairs)
+    engine.state_changed()
+
+
+def host_current(engine: Any) -> None:
+    """Make the host's copy of the state current (download from the stepper holding it)."""
+    if engine.host_stale:
+        engine.stepper.download()
+        engine.host_stale = False

@@ -1,0 +1,241 @@
+"""Observables of an engine's current state: contacts, forces, stress, energies.
+
+Each reads the committed state (nothing here changes it) and runs the
+engine's own kernels in read-only mode, so the force law is exactly the
+step's.  Kernel passes are shared between the observables of one state
+(:meth:`~grainsim.engine.engine.Engine.once_per_state`).  The documented
+entry points are the methods of :class:`grainsim.Simulation`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..contact.periodic import shifted_positions
+from ..contact.touch import touching
+from ..physics.contact_models import (
+    PAIR_FORCE,
+    PAIR_RATIO,
+    empty_pair_result,
+    pair_elastic_energy,
+    pair_forces,
+)
+from .observables import (
+    ContactForces,
+    Stress,
+    WallForces,
+    contact_stress,
+    kinetic_stress,
+    segment_fraction_inside,
+    validate_region,
+)
+
+__all__ = ["contacts", "contact_forces", "energy", "frozen_force", "mesh_forces", "stress",
+           "unwrapped", "wall_forces"]
+
+
+def unwrapped(engine: Any) -> np.ndarray:
+    """Centres with the periodic wraps undone, ``x + images * L``, internal order."""
+    p = engine.particles
+    x, images = p["x"], p["images"]
+    out = x.copy()
+    for a in np.flatnonzero(engine.periodic):
+        out[:, a] = x[:, a] + images[:, a] * engine.lengths[a]
+    return out
+
+
+def _touching_pairs(engine: Any) -> tuple[np.ndarray, np.ndarray]:
+    p = engine.particles
+    pl = engine.pairs
+    ids = p["ids"]
+    order = pl.stable_order(ids)
+    a, b = pl.first[order], pl.second[order]
+    touch = (touching(p["x"], p["radii"], a, b, shifts=pl.shifts[order],
+                      lengths=engine.lengths)
+             & p["active"][a] & p["active"][b])
+    pairs = np.stack([ids[a[touch]], pl.key_second[order][touch]], axis=1)
+    return pairs, pl.history[order][touch][:, :3]
+
+
+def contacts(engine: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Touching pairs (K, 2) (stable ids ``i < j``, sorted) and their springs (K, 3)."""
+    pairs, history = engine.once_per_state("contacts", lambda: _touching_pairs(engine))
+    return pairs.copy(), history.copy()
+
+
+def _read_only_pair_forces(engine: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The pair kernel at the current state, springs read only: (stable order, rows)."""
+    e = engine
+    p = e.particles
+    pl = e.pairs
+    m = len(pl)
+    result = empty_pair_result(m)
+    # Visited and read in stable-id order (any order gives the same rows).
+    order = pl.stable_order(p["ids"])
+    pair_forces(e.model_code, order, pl.first, pl.second, p["x"], p["v"], p["w"],
+                p["radii"], e.pair_masses(p["mass"], p["inv_mass"]), p["types"],
+                p["active"], e.props, e.dt, False, pl.history, np.empty((m, e.width)),
+                result, pl.shifts, e.lengths, e.rolling)
+    return order, result
+
+
+def contact_forces(engine: Any) -> ContactForces:
+    """Forces, overlaps, contact points and branch vectors of every touching pair."""
+    e = engine
+    p = e.particles
+    pl = e.pairs
+    x, r = p["x"], p["radii"]
+    order, result = e.once_per_state("pair_forces", lambda: _read_only_pair_forces(e))
+    touch = order[result[order, PAIR_RATIO] >= 0.0]
+    first, second = pl.first[touch], pl.second[touch]
+    force = result[touch, PAIR_FORCE:PAIR_FORCE + 3]
+    # Towards the image of ``second`` the pair touches through (periodic axes).
+    branch = x[first] - shifted_positions(x[second], pl.shifts[touch], e.lengths)
+    distance = np.sqrt(np.einsum("ij,ij->i", branch, branch))
+    normal_dir = branch / distance[:, None]
+    normal = np.einsum("ij,ij->i", force, normal_dir)[:, None] * normal_dir
+    overlap = (r[first] + r[second]) - distance
+    point = x[first] - (r[first] - 0.5 * overlap)[:, None] * normal_dir
+    pairs = np.stack([p["ids"][first], pl.key_second[touch]], axis=1).astype(np.int64)
+    return ContactForces(pairs, normal, force - normal, overlap, point, branch,
+                         np.ascontiguousarray(pl.shifts[touch]))
+
+
+def _wall_contacts(engine: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Force of each wall on each particle (W, N, 3), touching flags (W, N); internal order."""
+    e = engine
+    return e.once_per_state("walls", lambda: e.walls.contacts_now(e.particles, e.model_code,
+                                                                   e.dt))
+
+
+def wall_forces(engine: Any) -> WallForces:
+    """Force and torque the particles exert on each wall face (see ``Simulation``)."""
+    e = engine
+    p = e.particles
+    forces, touch = _wall_contacts(e)
+    order = p.internal_index()
+    lo, hi = e.box.lo, e.box.hi
+    walls = e.box.walls
+    centre = np.tile(0.5 * (lo + hi), (len(walls), 1))
+    force = np.zeros((len(walls), 3))
+    torque = np.zeros((len(walls), 3))
+    for w in range(len(walls)):
+        axis = e.walls.wall_axis[w]
+        centre[w, axis] = hi[axis] if e.walls.wall_upper[w] else lo[axis]
+        on_particles = forces[w][order]
+        force[w] = -on_particles.sum(axis=0)
+        on_wall = -on_particles
+        arm = e.walls.points(w, p["x"])[order] - centre[w]
+        torque[w] = np.cross(arm, on_wall).sum(axis=0)
+    counts = np.empty(p.n, np.int64)
+    counts[p["ids"]] = touch.sum(axis=0)
+    return WallForces(tuple(walls), force, torque, centre,
+                      touch.sum(axis=1).astype(np.int64), counts)
+
+
+def _branch_weights(engine: Any, start: np.ndarray, x_first: np.ndarray, bounds: np.ndarray,
+                    closed: bool) -> np.ndarray:
+    """Fraction of each branch segment ``start -> x_first`` inside ``bounds``.
+
+    ``start`` is the pair's second centre at its image (``x_j + s L``).  Along
+    periodic axes a segment that crosses a face is counted with all its
+    pieces: the segment shifted by a box length along every subset of the
+    axes it crosses (at most two cells per axis, as ``|branch| < L/2``).
+    """
+    e = engine
+    weights = segment_fraction_inside(start, x_first, bounds, closed_upper=closed)
+    if not e.periodic.any() or not len(start):
+        return weights
+    lo, hi = e.box.lo, e.box.hi
+    crossing = []
+    for a in np.flatnonzero(e.periodic):
+        # Which way the segment leaves the box along a: -1 below lo, +1 above hi.
+        out = np.where(start[:, a] < lo[a], -1, np.where(start[:, a] > hi[a], 1, 0))
+        crossing.append((a, out))
+    for subset in range(1, 1 << len(crossing)):
+        offset = np.zeros_like(start)
+        eligible = np.ones(len(start), np.bool_)
+        for k, (a, out) in enumerate(crossing):
+            if subset >> k & 1:
+                offset[:, a] = -out * e.lengths[a]
+                eligible &= out != 0
+        rows = np.flatnonzero(eligible)
+        if rows.size:
+            weights[rows] += segment_fraction_inside(
+                start[rows] + offset[rows], x_first[rows] + offset[rows], bounds,
+                closed_upper=closed)
+    return weights
+
+
+def stress(engine: Any, region: Any = None) -> Stress:
+    """Love–Weber contact stress and kinetic stress over the box or a region (Pa)."""
+    e = engine
+    p = e.particles
+    bounds = validate_region(region, e.box.lo, e.box.hi)
+    closed = region is None  # the box's upper faces belong to it; a region's do not
+    volume = float(np.prod(bounds[1] - bounds[0]))
+    pairs = contact_forces(e)
+    # Everything in stable-id order, so the sums do not depend on the internal order.
+    order = p.internal_index()
+    x = p["x"][order]
+    second = shifted_positions(p["x"][order[pairs.pairs[:, 1]]], pairs.shifts, e.lengths)
+    weights = _branch_weights(e, second, x[pairs.pairs[:, 0]], bounds, closed)
+    sigma = contact_stress(pairs.force, pairs.branch, weights, volume)
+    forces, touch = _wall_contacts(e)
+    for w in range(len(e.box.walls)):
+        rows = np.flatnonzero(touch[w][order])
+        points = e.walls.points(w, p["x"])[order][rows]
+        weights = segment_fraction_inside(points, x[rows], bounds, closed_upper=closed)
+        sigma = sigma + contact_stress(forces[w][order][rows], x[rows] - points, weights,
+                                       volume)
+    upper = (x <= bounds[1]) if closed else (x < bounds[1])
+    inside = p["active"][order] & np.all((x >= bounds[0]) & upper, axis=1)
+    kinetic = kinetic_stress(p["mass"][order][inside], p["v"][order][inside], volume)
+    return Stress(sigma, kinetic, volume, bounds)
+
+
+def energy(engine: Any) -> dict[str, float]:
+    """Energies (J): kinetic, rotational, gravitational potential, elastic, total."""
+    e = engine
+    p = e.particles
+    order = p.internal_index()
+    act = p["active"][order]
+    m = p["mass"][order][act]
+    v = p["v"][order][act]
+    w = p["w"][order][act]
+    # Unwrapped, so that the potential of tilted gravity is continuous across faces.
+    x = unwrapped(e)[order][act]
+    inertia = 0.4 * m * p["radii"][order][act] ** 2
+    kinetic = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
+    rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
+    potential = -float(np.sum(m * (x @ e.gravity)))
+    pl = e.pairs
+    elastic = pair_elastic_energy(e.model_code, pl.first, pl.second, pl.stable_order(p["ids"]),
+                                  p["x"], p["radii"], p["types"], p["active"], e.props,
+                                  pl.history, pl.shifts, e.lengths)
+    for boundary in e.boundaries:
+        elastic += boundary.elastic_energy(p, e.model_code, e.props, e.time, order)
+    return {"kinetic": kinetic, "rotational": rotational, "potential": potential,
+            "elastic": float(elastic),
+            "total": kinetic + rotational + potential + float(elastic)}
+
+
+def frozen_force(engine: Any) -> np.ndarray:
+    """Force (N) of the contacts and boundaries on the frozen particles together, (3,)."""
+    p = engine.particles
+    order = p.internal_index()
+    pick = (p["frozen"] & p["active"])[order]
+    rows = order[pick]
+    return (p["f"][rows] - p["mass"][rows, None] * engine.gravity).sum(axis=0)
+
+
+def mesh_forces(engine: Any) -> dict[str, dict[str, Any]]:
+    """Force and torque the particles exert on each mesh, at the last step."""
+    meshes = engine.meshes
+    force, torque, points = meshes.forces_on_meshes(engine.time)
+    counts = meshes.contact_counts()
+    return {name: {"force": force[k], "torque": torque[k], "point": points[k],
+                   "contacts": int(counts[k])}
+            for k, name in enumerate(meshes.names)}

@@ -1,0 +1,284 @@
+"""The state dict of a simulation: made from the engine's parts, checked, and loaded back.
+
+Each part contributes its keys: the particles (stable-id order), the pair list
+(:class:`~grainsim.engine.neighbours.Neighbours`), every boundary, the sinks and
+the sources.  :func:`validated_state` checks every key before
+:func:`load_state` changes anything.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..boundaries.mesh_walls import MESH_STATE_ARRAYS
+from ..physics.history import build_pair_list
+from .engine import PHASES
+
+__all__ = ["STATE_FORMAT", "STATE_KEYS", "load_state", "make_state", "validated_state"]
+
+#: Version of the state dict's layout (2: periodic image counters and pair shifts;
+#: format 1 states, which lack them, are still read).
+STATE_FORMAT = 2
+
+#: Array keys of a state dict: name -> (dtype kind, shape with N, M, W, K, J, H, C, U for
+#: particles, pairs, walls, outlets, insertions, rolling-history components, mesh
+#: candidates and mesh vertices).
+STATE_ARRAYS = {
+    "ids": ("i", ("N",)), "radii": ("f", ("N",)), "types": ("i", ("N",)),
+    "active": ("b", ("N",)), "positions": ("f", ("N", 3)), "velocities": ("f", ("N", 3)),
+    "angular_velocities": ("f", ("N", 3)), "forces": ("f", ("N", 3)),
+    "torques": ("f", ("N", 3)), "wall_springs": ("f", ("N", "W", 3)),
+    "pairs": ("i", ("M", 2)), "pair_springs": ("f", ("M", 3)),
+    "verlet_reference": ("f", ("N", 3)), "internal_order": ("i", ("N",)),
+    "removed_step": ("i", ("N",)), "removed_by": ("i", ("N",)), "frozen": ("b", ("N",)),
+    "wall_rolling": ("f", ("N", "W", "H")), "pair_rolling": ("f", ("M", "H")),
+    "outlet_counts": ("i", ("K",)), "outlet_masses": ("f", ("K",)),
+    "insertion_inserted": ("i", ("J",)), "insertion_masses": ("f", ("J",)),
+    "insertion_missed": ("i", ("J",)), "insertion_batches": ("i", ("J",)),
+    "images": ("i", ("N", 3)), "verlet_reference_images": ("i", ("N", 3)),
+    "pair_shifts": ("i", ("M", 3)),
+    **MESH_STATE_ARRAYS,
+}
+#: Keys new in state format 2 (zeros when a format 1 state is read).
+STATE_FORMAT_2 = ("images", "verlet_reference_images", "pair_shifts")
+STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
+STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
+#: Every key of a state dict.
+STATE_KEYS = tuple(STATE_ARRAYS) + STATE_INTEGERS + STATE_FLOATS
+#: Keys a state may lack when it has no rolling history (H = 0): states written
+#: before rolling resistance existed still load.
+ROLLING_KEYS = ("wall_rolling", "pair_rolling")
+#: State keys of the particles' own arrays -> registry name (stable-id order).
+PARTICLE_KEYS = {"radii": "radii", "types": "types", "active": "active", "positions": "x",
+                 "velocities": "v", "angular_velocities": "w", "forces": "f", "torques": "t",
+                 "images": "images", "frozen": "frozen"}
+
+
+def state_integer(state: Mapping[str, Any], key: str) -> int:
+    """``state[key]`` as an int >= 0 (a Python or NumPy integer, or a 0-d integer array)."""
+    value = state[key]
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 0:
+        raise ValueError(f"state[{key!r}] must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def state_float(state: Mapping[str, Any], key: str) -> float:
+    """``state[key]`` as a finite float (a real number or a 0-d real array, not a bool)."""
+    value = state[key]
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                     np.floating)):
+        raise ValueError(f"state[{key!r}] must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"state[{key!r}] is not finite: {value!r}")
+    return value
+
+
+def make_state(engine: Any) -> dict[str, Any]:
+    """The state dict of ``engine`` (see :meth:`grainsim.Simulation.state_dict`)."""
+    e = engine
+    p, nb = e.particles, e.neighbours
+    pl = nb.pairs
+    ids = p["ids"]
+    order = pl.stable_order(ids)
+    pairs = np.stack([ids[pl.first[order]], pl.key_second[order]], axis=1)
+    state: dict[str, Any] = {"format": STATE_FORMAT, "ids": np.arange(p.n, dtype=np.int64)}
+    for key, name in PARTICLE_KEYS.items():
+        state[key] = p.stable(name)
+    state.update(e.walls.state_arrays(p))
+    state.update({
+        "pairs": np.ascontiguousarray(pairs, dtype=np.int64),
+        "pair_springs": np.ascontiguousarray(pl.history[order][:, :3]),
+        "pair_rolling": np.ascontiguousarray(pl.history[order][:, 3:]),
+        "pair_shifts": np.ascontiguousarray(pl.shifts[order]),
+        "verlet_reference": p.stable(pl.reference),
+        "verlet_reference_images": p.stable(pl.reference_images),
+        "internal_order": ids.copy()})
+    state.update(e.sinks.state_arrays(p))
+    state.update(e.sources.state_arrays())
+    state.update({"time": float(e.time), "step_count": int(e.step_count),
+                  "rebuilds": int(nb.rebuilds), "reorders": int(nb.reorders),
+                  "left": int(e.left), "dt": float(e.dt), "skin": float(nb.skin)})
+    for phase in PHASES:
+        state[f"seconds_{phase}"] = float(e.timings.get(phase, 0.0))
+    state.update(e.meshes.state_arrays(p))
+    return state
+
+
+def validated_state(engine: Any, state: Mapping[str, Any]
+                    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Check every key of a state dict; its arrays and scalars, converted.
+
+    Nothing in the engine is changed here.
+
+    Raises
+    ------
+    ValueError
+        Naming the first bad key.
+    """
+    e = engine
+    p = e.particles
+    n = p.n
+    periodic = e.periodic
+    if not isinstance(state, Mapping):
+        raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
+                         f"{type(state).__name__}")
+    fmt = state.get("format")
+    format_1 = (isinstance(fmt, (int, np.integer)) and not isinstance(fmt, bool)
+                and int(fmt) == 1)
+    if format_1 and not any(k in state for k in STATE_FORMAT_2):
+        # Format 1 had no periodic boundaries: its image counters and shifts are 0.
+        if periodic.any():
+            raise ValueError("state['format'] = 1 predates periodic boundaries; this "
+                             "simulation is periodic")
+        pairs = np.asarray(state.get("pairs", np.empty((0, 2), np.int64)))
+        m = pairs.shape[0] if pairs.ndim == 2 else 0
+        state = {**state, "format": STATE_FORMAT, "images": np.zeros((n, 3), np.int64),
+                 "verlet_reference_images": np.zeros((n, 3), np.int64),
+                 "pair_shifts": np.zeros((m, 3), np.int64)}
+    if not e.meshes.meshes and not any(k in state for k in MESH_STATE_ARRAYS):
+        # A state of a simulation without meshes (or from before them): no mesh state.
+        state = {**state, **{k: np.zeros((0, *shape[1:]),
+                                          np.int64 if kind == "i" else np.float64)
+                             for k, (kind, shape) in MESH_STATE_ARRAYS.items()}}
+    rolling = e.width - 3
+    missing = [k for k in STATE_KEYS if k not in state
+               and not (rolling == 0 and k in ROLLING_KEYS)]
+    if missing:
+        raise ValueError(f"state lacks the key {missing[0]!r}")
+    unknown = sorted(set(state) - set(STATE_KEYS))
+    if unknown:
+        raise ValueError(f"state has unknown key {unknown[0]!r}")
+    scalars = {key: state_integer(state, key) for key in STATE_INTEGERS}
+    scalars.update({key: state_float(state, key) for key in STATE_FLOATS})
+    if scalars["format"] != STATE_FORMAT:
+        raise ValueError(f"state['format'] = {scalars['format']!r}; this grainsim reads "
+                         f"state format {STATE_FORMAT}")
+    if scalars["left"] > n:
+        raise ValueError(f"state['left'] = {scalars['left']} exceeds the {n} particles")
+    if scalars["time"] < 0.0:
+        raise ValueError(f"state['time'] = {scalars['time']!r} is negative")
+    for key, mine in (("dt", e.dt), ("skin", e.neighbours.skin)):
+        if scalars[key] != mine:
+            raise ValueError(f"state[{key!r}] = {scalars[key]!r} differs from this "
+                             f"simulation's {key} = {mine!r}; build it with "
+                             f"Simulation.from_state_dict")
+    sizes = {"N": n, "W": len(e.box.walls), "K": len(e.sinks.outlets),
+             "J": len(e.sources.insertions), "H": rolling, "U": e.meshes.n_vertices}
+    arrays: dict[str, np.ndarray] = {}
+    for key, (kind, shape) in STATE_ARRAYS.items():
+        if key not in state:  # a rolling key of a state without rolling history (H = 0)
+            arrays[key] = np.zeros(tuple(sizes.get(d, d) for d in shape))
+            continue
+        value = state[key]
+        if not isinstance(value, np.ndarray):
+            raise ValueError(f"state[{key!r}] must be a NumPy array, got "
+                             f"{type(value).__name__}")
+        # A plain array in native byte order: no mask hides a value from the checks,
+        # and the kernels get the layout they were compiled for.
+        value = np.asarray(value)
+        if not value.dtype.isnative:
+            value = value.astype(value.dtype.newbyteorder("="))
+        if value.dtype.kind != kind or (kind != "b" and value.dtype.itemsize != 8):
+            wanted = {"i": "int64", "f": "float64", "b": "bool"}[kind]
+            raise ValueError(f"state[{key!r}] has dtype {value.dtype}, needs {wanted}")
+        if key == "pairs" and value.ndim == 2:
+            sizes["M"] = value.shape[0]
+        if key == "mesh_contacts" and value.ndim == 2:
+            sizes["C"] = value.shape[0]
+        expected = tuple(sizes.get(s, s) if isinstance(s, str) else s for s in shape)
+        if value.shape != expected:
+            raise ValueError(f"state[{key!r}] has shape {value.shape}, needs {expected}")
+        if kind == "f" and not np.all(np.isfinite(value)):
+            raise ValueError(f"state[{key!r}] holds non-finite values")
+        arrays[key] = value
+    if not np.array_equal(arrays["ids"], np.arange(n)):
+        raise ValueError("state['ids'] must be 0 .. N-1 (rows are in stable-id order)")
+    if not np.array_equal(arrays["radii"], p.stable("radii")):
+        raise ValueError("state['radii'] differ from this simulation's radii; build it "
+                         "with Simulation.from_state_dict")
+    if not np.array_equal(arrays["types"], p.stable("types")):
+        raise ValueError("state['types'] differ from this simulation's types")
+    if not np.array_equal(arrays["frozen"], p.stable("frozen")):
+        raise ValueError("state['frozen'] differs from this simulation's frozen particles")
+    act = arrays["active"]
+    x = arrays["positions"]
+    outside = np.flatnonzero(act & ((x < e.box.lo) | (x > e.box.hi)).any(axis=1))
+    if outside.size:
+        k = outside[0]
+        raise ValueError(f"state['positions'][{k}] = {x[k].tolist()} is outside the box "
+                         f"lo={e.box.lo.tolist()} hi={e.box.hi.tolist()}, and particle {k} "
+                         f"is active")
+    e.sinks.validate_state(arrays, scalars["step_count"])
+    e.sources.validate_state(arrays)
+    order = arrays["internal_order"]
+    if not np.array_equal(np.sort(order), np.arange(n)):
+        raise ValueError("state['internal_order'] is not a permutation of 0 .. N-1")
+    for key in ("images", "verlet_reference_images"):
+        if np.any(arrays[key][:, ~periodic] != 0):
+            raise ValueError(f"state[{key!r}] must be 0 along non-periodic axes")
+    shifts = arrays["pair_shifts"]
+    if np.any(np.abs(shifts) > 1) or np.any(shifts[:, ~periodic] != 0):
+        raise ValueError("state['pair_shifts'] must hold -1, 0 or 1 along periodic axes "
+                         "and 0 along the others")
+    pairs = arrays["pairs"]
+    if len(pairs):
+        if pairs.min() < 0 or pairs.max() >= n or np.any(pairs[:, 0] >= pairs[:, 1]):
+            raise ValueError("state['pairs'] must hold stable ids 0 <= i < j < N")
+        key = pairs[:, 0] * n + pairs[:, 1]
+        if np.any(np.diff(key) <= 0):
+            raise ValueError("state['pairs'] rows must be unique and sorted by (i, j)")
+    for boundary in e.boundaries:
+        boundary.validate_state(arrays, n)
+    return arrays, scalars
+
+
+def load_state(engine: Any, arrays: dict[str, np.ndarray], scalars: dict[str, Any]) -> None:
+    """Put ``engine`` in a state checked by :func:`validated_state`."""
+    e = engine
+    p, nb = e.particles, e.neighbours
+    n = p.n
+    order = arrays["internal_order"]
+    index = np.empty(n, np.int64)
+    index[order] = np.arange(n, dtype=np.int64)
+    # Per-particle constants into the saved internal order: ``rows`` are the
+    # current internal rows of the stable ids ``order`` lists.
+    rows = p.internal_index()[order]
+    p.load({name: p[name][rows] for name in p.names("constant")})
+    p.load({"ids": order.copy()})
+    p.load({name: np.ascontiguousarray(arrays[key][order]) for key, name in PARTICLE_KEYS.items()
+            if p.fields[name].role == "state"})
+    e.sinks.load_state(arrays, p)
+    e.sources.load_state(arrays)
+    e.walls.load_state(arrays, p, None)
+    # The pair list, in internal indices, with its springs matched by stable key.
+    stable_pairs = arrays["pairs"]
+    ids = p["ids"]
+    reference = np.ascontiguousarray(arrays["verlet_reference"][order])
+    pl = build_pair_list(index[stable_pairs], np.arange(n, dtype=np.int64), ids,
+                         reference, arrays["pair_shifts"],
+                         np.ascontiguousarray(arrays["verlet_reference_images"][order]),
+                         e.lengths, e.width)
+    if len(pl):
+        key = ids[pl.first] * n + pl.key_second
+        saved_key = stable_pairs[:, 0] * n + stable_pairs[:, 1]
+        saved = np.concatenate([arrays["pair_springs"], arrays["pair_rolling"]], axis=1)
+        pl.history = np.ascontiguousarray(saved[np.searchsorted(saved_key, key)])
+    nb.reset(pl)
+    e.meshes.load_state(arrays, p, pl)
+    e.state_changed()
+    e.time = scalars["time"]
+    e.step_count = scalars["step_count"]
+    nb.rebuilds = scalars["rebuilds"]
+    nb.reorders = scalars["reorders"]
+    e.left = scalars["left"]
+    e.timings.update({phase: scalars[f"seconds_{phase}"] for phase in PHASES})
