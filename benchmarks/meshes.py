@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 import grainsim
-from grainsim.mesh import cylinder
+from grainsim.boundaries.mesh import cylinder
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)

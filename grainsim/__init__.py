@@ -27,18 +27,18 @@ __version__ = "0.1.0"
 __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid",
            "OverlapGrid", "build_grid", "find_contacts", "__version__"]
 from . import scenes
-from .sources.insertion import Insertion
 from .boundaries import mesh
 from .boundaries.mesh import Mesh
 from .engine.observables import ContactForces, Stress, WallForces
-from .sinks.outlets import Outlet, Removed
+from .engine.triggers import Periodic, PeriodicTime, Trigger
 from .physics import Material
 from .simulation import Simulation, SimulationError, WriterError
-from .engine.triggers import Periodic, PeriodicTime, Trigger
+from .sinks.outlets import Outlet, Removed
+from .sources.insertion import Insertion
 
 __all__ += ["ContactForces", "Insertion", "Material", "Mesh", "Outlet", "Periodic", "PeriodicTime",
             "Removed", "Simulation", "SimulationError", "Stress", "Trigger", "WallForces",
-            "WriterError", "scenes"]
+            "WriterError", "mesh", "scenes"]
 from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint
 
 __all__ += ["CheckpointWriter", "LogWriter", "VTKWriter", "load_checkpoint", "load_scene",

@@ -17,8 +17,8 @@ import numpy as np
 
 from . import __version__
 from .contact import GRIDS, find_contacts
-from .packing import DISTRIBUTIONS, random_packing
 from .engine.threads import threads
+from .packing import DISTRIBUTIONS, random_packing
 
 
 def _detect(args: argparse.Namespace) -> int:

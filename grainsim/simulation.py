@@ -24,7 +24,6 @@ before it.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -37,17 +36,21 @@ from .engine.cpu_step import CpuStepper
 from .engine.device import cuda_refusal
 from .engine.engine import PHASES, Engine
 from .engine.errors import SimulationError, WriterError
-from .engine.observables import ContactForces, Stress, WallForces
 from .engine.options import (
     DEFAULT_MAX_OVERLAP,
     DEFAULT_REORDER_EVERY,
     DEFAULT_SKIN_FRACTION,
     DEFAULTS,
+    configuration,
     validate_options,
 )
 from .engine.state import STATE_FORMAT
 from .engine.threads import threads as thread_count
 from .engine.triggers import Trigger
+from .engine.views import engine_value as _engine_value
+from .engine.views import observable as _observable
+from .engine.views import on_host as _on_host
+from .engine.views import particle_property as _particle_property
 from .engine.writers import WriterEntry, Writers
 from .physics.materials import Material
 from .sinks.outlets import Outlet, Removed
@@ -60,38 +63,6 @@ __all__ = ["Simulation", "SimulationError", "WriterError", "WriterEntry", "PHASE
 #: Below this many particles a run uses one thread: waking workers costs more
 #: than it saves (and much more on a loaded machine).  Results are identical.
 SERIAL_BELOW = 4096
-
-
-def _on_host(method: Callable[..., Any]) -> Callable[..., Any]:
-    """A reader of the state: with ``device="cuda"`` the device's state comes to the host
-    first (once per state; nothing crosses while the host copy is current)."""
-    @functools.wraps(method)
-    def reader(self: Simulation, *args: Any, **kwargs: Any) -> Any:
-        self._sync_host()
-        return method(self, *args, **kwargs)
-
-    return reader
-
-
-def _particle_property(name: str, doc: str, on_host: bool = True) -> property:
-    """A read-only property: the registry array ``name`` in input order (a copy)."""
-    def get(self: Simulation) -> np.ndarray:
-        if on_host:
-            self._sync_host()
-        return self.engine.particles.stable(name)
-
-    return property(get, doc=doc)
-
-
-def _engine_value(path: str, doc: str) -> property:
-    """A read-only property reading ``engine.<path>`` (dots allowed)."""
-    def get(self: Simulation) -> Any:
-        value: Any = self.engine
-        for part in path.split("."):
-            value = getattr(value, part)
-        return value
-
-    return property(get, doc=doc)
 
 
 class Simulation:
@@ -265,63 +236,15 @@ class Simulation:
         ``threads`` is left out: it is a property of the machine, and results
         do not depend on it.
         """
-        e = self.engine
-        return {"box": (e.box.lo.tolist(), e.box.hi.tolist()),
-                "walls": tuple(e.box.walls), "periodic": tuple(e.box.periodic),
-                "material": list(self.materials),
-                "wall_material": self.wall_material, "model": self.model,
-                "rolling_model": self.rolling_model, "grid": self.grid,
-                "cell_size": self.cell_size, "skin": self.skin, "dt": self.dt,
-                "gravity": self.gravity.tolist(), "max_overlap": self.max_overlap,
-                "reorder_every": self.reorder_every,
-                "outlets": [Outlet(**o.config()) for o in e.sinks.outlets],
-                "insertions": [Insertion(**i.config()) for i in e.sources.insertions],
-                "meshes": list(e.meshes.meshes)}
+        return configuration(self.engine)
 
     @_on_host
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue this run exactly, as NumPy arrays and plain scalars.
 
         Particle arrays are in stable-id (input) order, shape (N, ...); the
-        dict holds copies.  Keys:
-
-        - ``format`` (int): :data:`STATE_FORMAT`;
-        - ``ids`` (N,) int64: the stable ids, ``0 .. N-1``;
-        - ``radii`` (N,) float64 (m), ``types`` (N,) int64, ``active`` (N,) bool;
-        - ``positions``, ``velocities``, ``angular_velocities`` (N, 3) float64
-          (m, m/s, rad/s); ``forces``, ``torques`` (N, 3) float64 (N, N m): those
-          of the last step, which the next step's first half kick uses;
-        - ``wall_springs`` (N, W, 3) float64 (m): tangential springs with each wall
-          of ``sim.box.walls``;
-        - ``pairs`` (M, 2) int64 and ``pair_springs`` (M, 3) float64 (m): the
-          candidate pair list (stable ids ``i < j``, rows sorted), touching or
-          not, with their tangential springs;
-        - ``wall_rolling`` (N, W, H) and ``pair_rolling`` (M, H) float64: the
-          rolling model's history (EPSD2: ``H = 3``, the last rolling torque in
-          N m; ``H = 0`` without rolling history, and then a state may lack
-          these two keys);
-        - ``pair_shifts`` (M, 3) int64: each pair's periodic image shift now
-          (separation ``(x_j + s L) - x_i``; zeros without periodic axes);
-        - ``images`` (N, 3) int64: periodic image counters (:attr:`images`);
-        - ``verlet_reference`` (N, 3) float64 (m) and ``verlet_reference_images``
-          (N, 3) int64: positions and image counters at the last pair-list
-          build (the next rebuild happens exactly when it would have);
-        - ``internal_order`` (N,) int64: the stable id held in each internal row
-          (the memory layout; it never changes results);
-        - ``frozen`` (N,) bool; ``removed_step`` (N,) int64 (-1 while present) and
-          ``removed_by`` (N,) int64 (-1 present, -2 an open face, k outlet k);
-        - ``outlet_counts`` (K,) int64 and ``outlet_masses`` (K,) float64 (kg) per
-          outlet; ``insertion_inserted``, ``insertion_missed``, ``insertion_batches``
-          (J,) int64 and ``insertion_masses`` (J,) float64 (kg) per insertion;
-        - ``mesh_contacts`` (C, 2) int64 (stable id, global triangle index: the
-          mesh's offset in ``sim.meshes`` order plus its own index), sorted, with
-          ``mesh_springs`` (C, 3) float64 (m) and ``mesh_results`` (C, 7) float64
-          (force on the particle, contact point, touching) of the candidate
-          particle–triangle contacts; ``mesh_reference`` (U, 3) float64 (m): every
-          mesh's vertices where its triangles were last binned (a moving mesh's
-          vertices now follow from ``time``, see :class:`grainsim.Mesh`);
-        - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
-          ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of :data:`PHASES`.
+        dict holds copies.  Every key, with its shape, dtype and units, is listed
+        in :mod:`grainsim.engine.state`.
 
         Examples
         --------
@@ -463,91 +386,13 @@ class Simulation:
         return self.engine.walls.state_arrays(self.engine.particles)["wall_springs"]
 
     # ---- observables (grainsim.engine.observe) -----------------------------------------
-    @_on_host
-    def frozen_force(self) -> np.ndarray:
-        """Force (N) of the contacts and walls on the frozen particles together, shape (3,).
-
-        Gravity is left out; summed over active frozen particles in stable-id
-        order, from the forces of the last step.  Zero without frozen particles.
-        """
-        return observe.frozen_force(self.engine)
-
-    @_on_host
-    def contacts(self) -> tuple[np.ndarray, np.ndarray]:
-        """Touching particle pairs now, ``(pairs (K, 2) int64, springs (K, 3) float64)``.
-
-        Pairs are stable ids ``i < j``, sorted; springs are the tangential
-        springs of each pair (m).
-        """
-        return observe.contacts(self.engine)
-
-    @_on_host
-    def contact_forces(self) -> ContactForces:
-        """Forces, overlaps, contact points and branch vectors of every touching pair.
-
-        Evaluated at the current state with the step's own kernel
-        (:func:`grainsim.physics.contact_models.pair_forces`) in read-only mode:
-        the tangential springs are read, never advanced, so the force law is
-        exactly the engine's.  Velocities are the full-step velocities held
-        after a step, so damping terms differ from those the step itself used
-        (half-step velocities) by O(dt).  Pairs as :meth:`contacts`; see
-        :class:`grainsim.observables.ContactForces` for every field.
-        """
-        return observe.contact_forces(self.engine)
-
-    @_on_host
-    def wall_forces(self) -> WallForces:
-        """Force and torque the particles exert on each wall face, at the current state.
-
-        Each wall's force is the negated sum, over active particles in stable-id
-        order, of that wall's force on them (gravity excluded): a bed of weight
-        ``W`` at rest pushes the floor ``z-`` with ``(0, 0, -W)``.  Torques are
-        about each face's centre.  Evaluated like :meth:`contact_forces`; see
-        :class:`grainsim.observables.WallForces`.
-        """
-        return observe.wall_forces(self.engine)
-
-    @_on_host
-    def stress(self, region: Any = None) -> Stress:
-        """Love–Weber contact stress and kinetic stress over the box or a region (Pa).
-
-        Compression is positive, as in soil mechanics.  Every particle–particle
-        and particle–wall contact counts with the fraction of its branch
-        segment (centre to centre, or wall contact point to centre) inside the
-        region, which makes the result the exact average of the contact stress
-        over the region; see :mod:`grainsim.observables`.  A region is
-        half-open, ``lo <= x < hi``, so regions that tile the box split every
-        contact and particle once (``sum sigma_k V_k = sigma V``); the box
-        itself (``region=None``) is closed.
-
-        Parameters
-        ----------
-        region : (lo, hi), optional
-            Corners of an axis-aligned box (m).  Default: the simulation box.
-
-        Returns
-        -------
-        Stress
-            ``contact`` and ``kinetic`` (3, 3) tensors, their ``total``, the
-            ``volume`` and ``region``.
-
-        Raises
-        ------
-        ValueError
-            When ``region`` is not a pair of finite 3-vectors with ``lo < hi``.
-        """
-        return observe.stress(self.engine, region)
-
-    @_on_host
-    def energy(self) -> dict[str, float]:
-        """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
-
-        ``elastic`` is the energy stored in the contact springs, normal and
-        tangential, particle–particle, particle–wall and particle–mesh (see
-        :func:`grainsim.physics.contact_models.spring_energy`); the potential is
-        ``-m g . x``.  Sums run over active particles in stable-id order.
-        """
-        return observe.energy(self.engine)
+    frozen_force = _observable(observe.frozen_force)
+    contacts = _observable(observe.contacts)
+    contact_forces = _observable(observe.contact_forces)
+    wall_forces = _observable(observe.wall_forces)
+    stress = _observable(observe.stress)
+    energy = _observable(observe.energy)
+    mesh_forces = _observable(observe.mesh_forces)
 
     @_on_host
     def coordination_number(self) -> float:
@@ -574,22 +419,6 @@ class Simulation:
     def mesh_names(self) -> tuple[str, ...]:
         """Each mesh's name (``mesh<k>`` when it has none)."""
         return self.engine.meshes.names
-
-    @_on_host
-    def mesh_forces(self) -> dict[str, dict[str, Any]]:
-        """Force and torque the particles exert on each mesh, at the last step.
-
-        Returns
-        -------
-        dict
-            ``{name: {"force": (3,), "torque": (3,), "point": (3,), "contacts": int}}``:
-            force (N), torque (N m) about ``point`` (m): the rotation point
-            (moving with any translation) for a rotating mesh, else the
-            origin moved with the mesh.  Each contact's force acts on the mesh
-            at the contact point ``c - (r - delta / 2) en``, negated; sums run
-            over contacts in (stable particle id, triangle) order.
-        """
-        return observe.mesh_forces(self.engine)
 
     def mesh_vertices(self, k: int | str) -> np.ndarray:
         """Vertices (m) of mesh ``k`` (index or name) at the current time, (V, 3)."""
@@ -627,7 +456,7 @@ class Simulation:
     def removed(self) -> Removed:
         """Every particle that has left (open faces and outlets), with its final state.
 
-        Sorted by stable id; see :class:`grainsim.outlets.Removed`.  Its length
+        Sorted by stable id; see :class:`grainsim.sinks.outlets.Removed`.  Its length
         plus :attr:`n_active` is :attr:`n`.
         """
         return self.engine.sinks.removed(self.engine.particles, self.engine.box, self.dt)
@@ -676,7 +505,7 @@ class Simulation:
             reads is the state after that step.
         trigger : Trigger or int
             When it runs: a :class:`grainsim.Periodic` (or any
-            :class:`grainsim.triggers.Trigger`); an int ``k`` means
+            :class:`grainsim.engine.triggers.Trigger`); an int ``k`` means
             ``Periodic(k)``.
 
         Returns

@@ -103,7 +103,8 @@ def _insertion_outlet() -> dict[str, Any]:
     material = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                                  restitution=0.5, friction=0.5)
     pour = grainsim.Insertion(((0.002, 0.002, 0.03), (0.038, 0.038, 0.045)), rate=40000.0,
-                              radius={"distribution": "uniform", "min": 0.8e-3, "max": 1.2e-3}, velocity=(0.0, 0.0, -2.0),
+                              radius={"distribution": "uniform", "min": 0.8e-3, "max": 1.2e-3},
+                              velocity=(0.0, 0.0, -2.0),
                               velocity_spread=0.1, every=50, seed=3, name="pour")
     drain = grainsim.Outlet(((0.0, 0.0, 0.0), (0.02, 0.04, 0.01)), name="drain")
     sim = grainsim.Simulation.from_arrays(

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.threads import max_threads
+from grainsim.engine.threads import max_threads
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)
@@ -295,7 +295,7 @@ def test_the_pour_example_loads_and_pours():
 
 def test_particle_arrays_grow_without_copying_while_there_is_room():
     """The README's amortised growth: a longer view of the same buffer, a copy only when full."""
-    from grainsim.simulation import _grown
+    from grainsim.engine.particles import grown as _grown
 
     start = np.arange(12.0).reshape(4, 3)
     first = _grown(start, 6)  # no room yet: one copy into a larger buffer

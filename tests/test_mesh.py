@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.mesh import Mesh, cylinder, funnel, plate_with_hole
+from grainsim.boundaries.mesh import Mesh, cylinder, funnel, plate_with_hole
 from grainsim.physics.triangles import feature_flags
 
 

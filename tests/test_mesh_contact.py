@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import grainsim
+from grainsim.boundaries.mesh import Mesh, cylinder
+from grainsim.boundaries.mesh_walls import _Geometry
 from grainsim.contact.triangles import TriangleGrid, brute_candidates
-from grainsim.mesh import Mesh, cylinder
-from grainsim.mesh_walls import _Geometry
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)
@@ -262,22 +262,23 @@ def test_curved_surfaces_convex_one_contact_concave_two():
 def test_triangles_are_binned_again_only_when_the_mesh_moved_half_the_skin():
     skin = 0.4 * R
     still = drum_sim(omega=0.0, skin=skin).run(600)
-    assert still._meshes.grid.builds == 1  # particle rebuilds reuse the bins
+    assert still.engine.meshes.grid.builds == 1  # particle rebuilds reuse the bins
     sim = drum_sim(omega=3.0, skin=skin).run(600)
     # Rim speed 0.06 m/s; 600 steps of 1.3e-5 s move it 0.47 mm = 2.3 half skins.
     travel = 3.0 * 0.02 * sim.time
-    assert sim._meshes.grid.builds == 1 + int(travel / (0.5 * skin))
+    assert sim.engine.meshes.grid.builds == 1 + int(travel / (0.5 * skin))
 
 
 def test_energy_counts_mesh_springs_and_survives_a_resume():
     sim = drum_sim().run(1200)
-    walls = sim._meshes
+    walls = sim.engine.meshes
     assert np.any(walls.result[:, 6] == 1.0)
     energy = sim.energy()
     again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
     assert again.energy() == energy
     # Without the meshes' term the elastic energy would be the pairs' alone.
+    engine = sim.engine
     pairs_only = energy["elastic"] - walls.elastic_energy(
-        sim._model_code, sim._internal_index(), sim._x, sim._radii, sim._types, sim._active,
-        sim.time)
+        engine.particles, engine.model_code, engine.props, sim.time,
+        engine.particles.internal_index())
     assert pairs_only < energy["elastic"]

@@ -7,8 +7,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from grainsim.boundaries.mesh import cylinder
 from grainsim.io import SceneError, parse_scene, run_scene
-from grainsim.mesh import cylinder
 
 SCENE = """\
 [box]

@@ -29,7 +29,7 @@ from peers import (
 )
 
 import grainsim
-from grainsim.mesh import Mesh
+from grainsim.boundaries.mesh import Mesh
 
 pytestmark = NEEDS_LIGGGHTS
 
@@ -147,9 +147,9 @@ def test_mesh_impacts_match_liggghts(tmp_path):
     features = np.zeros(len(x), np.int64)
     for _ in range(STEPS):
         sim.run(1)
-        walls = sim._meshes
+        walls = sim.engine.meshes
         status = walls.result[:, 6] == 1.0
-        owner = np.repeat(walls._ids_at_build, np.diff(walls.cand_start))
+        owner = walls.candidate_owners()
         tri = walls.cand_tri
         for i in np.flatnonzero(features == 0):
             mine = status & (owner == i)
@@ -173,8 +173,7 @@ def _feature_of(walls, sim, i, t):
     """1 face, 2 edge, 3 corner: where particle ``i`` touches triangle ``t`` now."""
     from grainsim.physics.triangles import closest_point
 
-    g = walls._cur
-    k = int(np.flatnonzero(sim._ids == i)[0])
-    p = sim._x[k]
+    g = walls.geometry
+    p = sim.positions[i]
     feature = closest_point.py_func(t, p[0], p[1], p[2], g.x, g.n, g.bary)[0]
     return 1 if feature == 0 else (2 if feature < 4 else 3)

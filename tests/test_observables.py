@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.observables import segment_fraction_inside
+from grainsim.engine.observables import segment_fraction_inside
 
 G = 9.81
 

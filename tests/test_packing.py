@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 import grainsim
-import grainsim.packing_dense
+import grainsim.packing.dense
+from grainsim.engine.threads import threads
 from grainsim.io import SceneError, parse_scene
 from grainsim.packing import PackingError, cube_side, dense_packing, random_radii
 from grainsim.physics import FACES
 from grainsim.scenes import SETTLE_WALLS  # noqa: E402  (open top, as the settle box)
-from grainsim.threads import threads
 
 
 def cube(radii: np.ndarray, fraction: float, height: float = 1.0):
@@ -107,7 +107,7 @@ def test_deterministic_for_a_seed_with_any_thread_count(monkeypatch):
     radii = random_radii(2500, 1.0, 4.0, seed=8)          # two search chunks of 2048
     box = cube(radii, 0.5, height=1.5)
     serial = dense_packing(radii, box, walls=SETTLE_WALLS, seed=9)   # small: one thread
-    monkeypatch.setattr(grainsim.packing_dense, "PARALLEL_FROM", 0)   # the parallel kernel
+    monkeypatch.setattr(grainsim.packing.dense, "PARALLEL_FROM", 0)   # the parallel kernel
     with threads(1):
         one = dense_packing(radii, box, walls=SETTLE_WALLS, seed=9)
     with threads(2):
@@ -183,7 +183,7 @@ def test_an_impossible_target_stops_and_says_what_it_reached():
     stats = error.value.stats
     assert stats["solid_fraction"] == pytest.approx(0.70)
     assert 0.5 < stats["reached_fraction"] < 0.70 and stats["worst_overlap"] > 0.005
-    assert stats["iterations"] < grainsim.packing_dense.DEFAULT_MAX_ITERATIONS
+    assert stats["iterations"] < grainsim.packing.dense.DEFAULT_MAX_ITERATIONS
     message = str(error.value)
     assert "no packing within max_overlap=0.005 for solid fraction 0.7000" in message
     assert "stopped after" in message and "no progress" in message

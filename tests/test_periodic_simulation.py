@@ -45,8 +45,6 @@ def test_a_pair_across_the_face_feels_what_it_feels_in_the_middle(grid):
     a = grainsim.Simulation.from_arrays(across, [1 / 16, 1 / 16], periodic=("x",),
                                         walls=(), **kw)
     b = grainsim.Simulation.from_arrays(middle, [1 / 16, 1 / 16], walls=(), **kw)
-    a._setup()
-    b._setup()
     fa, fb = a.contact_forces(), b.contact_forces()
     assert fa.shifts.tolist() == [[-1, 0, 0]] and fb.shifts.tolist() == [[0, 0, 0]]
     for name in ("normal", "tangential", "overlap", "branch"):
@@ -183,13 +181,15 @@ def test_periodic_stress_counts_contacts_across_faces_once():
 
 
 def _wall_stress(sim, volume):
-    forces, touch = sim._wall_contacts()
+    engine = sim.engine
+    particles = engine.particles
+    forces, touch = engine.walls.contacts_now(particles, engine.model_code, engine.dt)
     out = np.zeros((3, 3))
-    order = sim._internal_index()
+    order = particles.internal_index()
     for w in range(len(sim.box.walls)):
         rows = np.flatnonzero(touch[w][order])
-        x = sim._x[order][rows]
-        points = sim._wall_points(w)[order][rows]
+        x = particles["x"][order][rows]
+        points = engine.walls.points(w, particles["x"])[order][rows]
         out += np.einsum("ki,kj->ij", forces[w][order][rows], x - points) / volume
     return out
 

@@ -12,8 +12,8 @@ import pytest
 from scipy.optimize import nnls
 
 import grainsim
+from grainsim.engine.threads import threads
 from grainsim.packing import poured_packing, random_radii
-from grainsim.threads import threads
 
 CASES = [("mono", np.full(1500, 0.5)),
          ("uniform 1:20", random_radii(2000, 0.05, 1.0, "uniform", 0.05, 3)),

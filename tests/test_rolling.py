@@ -67,7 +67,7 @@ def test_zero_rolling_friction_changes_no_bit(rolling, model):
     with_kernels = make_sim([base, unused], types=types, model=model, rolling_model=rolling)
     without = make_sim([base, base], types=types, model=model, rolling_model=rolling)
     plain = make_sim(base, model=model, rolling_model="none")
-    assert with_kernels._rolling_code != 0 and without._rolling_code == 0
+    assert with_kernels.engine.rolling != 0 and without.engine.rolling == 0
     for sim in (with_kernels, without, plain):
         sim.run(150)
     assert with_kernels.rebuilds > 2 and len(with_kernels.contacts()[0]) > 50

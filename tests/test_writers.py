@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.triggers import Periodic, PeriodicTime, Trigger
+from grainsim.engine.triggers import Periodic, PeriodicTime, Trigger
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import grainsim
-from grainsim.mesh import cylinder, funnel
+from grainsim.boundaries.mesh import cylinder, funnel
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=5e6, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)

@@ -7,7 +7,8 @@ fixed points of a step (see :doc:`/guides/engine`, "How a step runs"):
   loaded state, with the active particles only);
 - ``add_forces(evaluation)`` in every force evaluation, in the order the
   boundaries were attached (box walls first: they start the per-particle
-  totals the others add to); what it computes stays pending until
+  totals the others add to, through :meth:`Evaluation.claim`); what it
+  computes stays pending until
 - ``commit()`` (the step is sound) or ``discard()`` (it failed);
 - ``elastic_energy(particles, model, props, t)`` for :meth:`Simulation.energy`;
 - ``state_keys`` (state-dict arrays: name -> (dtype kind, shape)),
@@ -85,6 +86,18 @@ class Evaluation:
     torque: np.ndarray
     ratio: np.ndarray
     timings: dict
+
+    def claim(self, rows: np.ndarray) -> None:
+        """Make ``rows`` carry boundary totals: rows not flagged yet get zero totals, an
+        overlap ratio of -1 and zero box-wall springs, and are flagged (the gather adds a
+        particle's totals only where flagged).  Call it before adding to the totals."""
+        fresh = rows[~self.wall_flag_out[rows]]
+        if fresh.size:
+            self.force[fresh] = 0.0
+            self.torque[fresh] = 0.0
+            self.ratio[fresh] = -1.0
+            self.wall_out[fresh] = 0.0
+            self.wall_flag_out[fresh] = True
 
 
 class Boundary(Protocol):

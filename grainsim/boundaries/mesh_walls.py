@@ -371,6 +371,15 @@ class MeshWalls:
                 torque[k] = np.cross(rows[:, 3:6] - centers[k], on_mesh).sum(axis=0)
         return force, torque, centers
 
+    def candidate_owners(self) -> np.ndarray:
+        """Stable particle id of each committed candidate, (C,) int64."""
+        return np.repeat(self._ids_at_build, np.diff(self.cand_start))
+
+    @property
+    def geometry(self) -> _Geometry | None:
+        """The triangles where the meshes are now (last evaluation); None without meshes."""
+        return self._cur
+
     def contact_counts(self) -> np.ndarray:
         """Touching contacts per mesh (last committed evaluation), (M,) int64."""
         touch = self.result[:, 6] == 1.0 if len(self.result) else np.zeros(0, np.bool_)

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 from .auto import AutoGrid
 from .brute import BruteForce
 from .center import CenterGrid
+from .devices import DEVICES
 from .grid import Grid
 from .hierarchical import HierarchicalGrid
 from .overlap import OverlapGrid
@@ -53,11 +54,6 @@ def build_grid(positions: Any, radii: Any, *, grid: str = "center",
     return cls(positions, radii, cell_size=cell_size, margin=margin)
 
 
-#: Devices :func:`find_contacts` runs on.
-DEVICES = ("cpu", "cuda")
-#: Grids whose search runs on the GPU (``device="cuda"``); here, where importing needs
-#: no numba-cuda, so that the engine and the study check requests against one list.
-CUDA_GRIDS = ("center", "overlap")
 
 
 def find_contacts(positions: Any, radii: Any, *, grid: str = "center",

@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..physics.triangles import true_distance_sq
 from .layout import cell_coordinate, key_of_cell
+from .triangle_geometry import true_distance_sq
 
 __all__ = ["TriangleGrid", "bin_triangles", "search_candidates", "brute_candidates"]
 

@@ -102,7 +102,8 @@ class CpuStepper:
             if wrapped and not rebuild:
                 apply_wraps(d["images"], a["images"], pairs.neighbor_start,
                             pairs.neighbor_entry, pairs.shifts)
-            e.meshes.discard()
+            for boundary in e.boundaries:
+                boundary.discard()
             raise e.failure(bad, d["x"], d["v"], d["w"], d["ids"])
 
         # ---- 7. commit ------------------------------------------------------------------
@@ -117,7 +118,8 @@ class CpuStepper:
         if totals is not None:
             sinks.counts, sinks.masses = totals
         nb.commit(pairs, history_out)
-        e.meshes.commit()
+        for boundary in e.boundaries:
+            boundary.commit()
         if rebuild:
             nb.rebuilds += 1
         e.left += int(left)

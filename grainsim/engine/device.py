@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ..contact.find import CUDA_GRIDS
+from ..contact.devices import cuda_grid_refusal
 
-__all__ = ["DEVICE_STATE", "adopt_state", "commit_step", "constants", "cuda_refusal", "host_current",
-           "particle_constants", "rebuild", "state"]
+__all__ = ["DEVICE_STATE", "adopt_state", "commit_step", "constants", "cuda_refusal",
+           "host_current", "particle_constants", "rebuild", "state"]
 
 #: Per-particle state a device step replaces (internal order), double buffered there.
 DEVICE_STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
@@ -32,10 +32,7 @@ def cuda_refusal(grid: str, outlets: Sequence[Any], insertions: Sequence[Any],
         if present:
             return (f'{feature} do not run on the GPU yet (device="cuda"); use '
                     f'device="cpu"')
-    if grid not in CUDA_GRIDS:
-        return (f'grid={grid!r} does not run on the GPU yet: device="cuda" supports '
-                f'grid={" or ".join(repr(g) for g in CUDA_GRIDS)}')
-    return ""
+    return cuda_grid_refusal(grid)
 
 
 def state(engine: Any) -> dict[str, np.ndarray]:

@@ -136,6 +136,26 @@ class Engine:
         # Kernel passes the observables share at one state (see state_changed).
         self._observed: dict[str, Any] = {}
 
+    def add_boundary(self, boundary: Any) -> Any:
+        """Attach a :class:`~grainsim.boundaries.Boundary` after the walls and meshes.
+
+        Its forces join every evaluation from the next one on; the current
+        particles are checked against it first (``ValueError``).  It is not
+        part of :meth:`grainsim.Simulation.config`: attach it again to a
+        simulation rebuilt from a state (its ``state_keys`` are then part of
+        the state dict).
+        """
+        for name in ("check_placement", "add_forces", "commit", "discard", "elastic_energy",
+                     "state_arrays", "validate_state", "load_state", "state_keys"):
+            if not hasattr(boundary, name):
+                raise ValueError(f"{boundary!r} is not a boundary: it lacks {name!r}")
+        p = self.particles
+        act = p["active"]
+        boundary.check_placement(p["x"][act], p["radii"][act], self.max_overlap)
+        self.boundaries = (*self.boundaries, boundary)
+        self.state_changed()
+        return boundary
+
     # ---- convenience -------------------------------------------------------------------
     @property
     def n(self) -> int:
@@ -215,12 +235,14 @@ class Engine:
                         a["types"], a["active"], a["ids"], pairs, t, self.dt, update,
                         a["wall_flag_in"], a["wall_in"], a["wall_flag"], a["wall_buf"],
                         p["wall_force"], p["wall_torque"], p["wall_ratio"], timings)
-        self.walls.add_forces(ev)
+        self.walls.add_forces(ev)  # starts the per-particle totals
+        timings["walls"] += time.perf_counter() - t0
+        for boundary in self.boundaries[1:]:  # meshes (their own timer), then any added
+            t0 = time.perf_counter()
+            boundary.add_forces(ev)
+            if boundary is not self.meshes:
+                timings["walls"] += time.perf_counter() - t0
         t1 = time.perf_counter()
-        if self.meshes:  # ---- meshes, added to the walls' per-particle totals
-            timings["walls"] += t1 - t0
-            self.meshes.add_forces(ev)
-            t0 = t1 = time.perf_counter()
         result, order = pairs.force_scratch(a["radii"])
         pair_forces(self.model_code, order, pairs.first, pairs.second, a["x"], a["vh"],
                     a["wh"], a["radii"], self.pair_masses(a["mass"], a["inv_mass"]),
@@ -232,7 +254,6 @@ class Engine:
                           a["active"], a["ids"], a["wall_flag"], p["wall_force"],
                           p["wall_torque"], p["wall_ratio"], self.gravity, self.dt, kick,
                           self.max_overlap, a["f"], a["t"], a["v"], a["w"])
-        timings["walls"] += t1 - t0
         timings["forces"] += time.perf_counter() - t1
         return int(bad)
 
@@ -258,11 +279,13 @@ class Engine:
               "wall_buf": p.spares["wall_buf"]}
         bad = self.evaluate(ev, pairs, history_out, update=False, kick=False, t=self.time)
         if bad < p.n:
-            self.meshes.discard()
+            for boundary in self.boundaries:
+                boundary.discard()
             raise SimulationError(f"the initial state is not sound at particle {bad}", 0, bad)
         nb.rebuilds += 1
         nb.commit(pairs, history_out)
-        self.meshes.commit()
+        for boundary in self.boundaries:
+            boundary.commit()
         p.commit({"wall_flag": ev["wall_flag"], "wall_buf": ev["wall_buf"]})
         self.state_changed()
 

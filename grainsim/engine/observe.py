@@ -60,7 +60,11 @@ def _touching_pairs(engine: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def contacts(engine: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Touching pairs (K, 2) (stable ids ``i < j``, sorted) and their springs (K, 3)."""
+    """Touching particle pairs now, ``(pairs (K, 2) int64, springs (K, 3) float64)``.
+
+    Pairs are stable ids ``i < j``, sorted; springs are the tangential
+    springs of each pair (m).
+    """
     pairs, history = engine.once_per_state("contacts", lambda: _touching_pairs(engine))
     return pairs.copy(), history.copy()
 
@@ -82,7 +86,16 @@ def _read_only_pair_forces(engine: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def contact_forces(engine: Any) -> ContactForces:
-    """Forces, overlaps, contact points and branch vectors of every touching pair."""
+    """Forces, overlaps, contact points and branch vectors of every touching pair.
+
+    Evaluated at the current state with the step's own kernel
+    (:func:`grainsim.physics.contact_models.pair_forces`) in read-only mode:
+    the tangential springs are read, never advanced, so the force law is
+    exactly the engine's.  Velocities are the full-step velocities held
+    after a step, so damping terms differ from those the step itself used
+    (half-step velocities) by O(dt).  Pairs as :meth:`contacts`; see
+    :class:`grainsim.engine.observables.ContactForces` for every field.
+    """
     e = engine
     p = e.particles
     pl = e.pairs
@@ -111,7 +124,14 @@ def _wall_contacts(engine: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def wall_forces(engine: Any) -> WallForces:
-    """Force and torque the particles exert on each wall face (see ``Simulation``)."""
+    """Force and torque the particles exert on each wall face, at the current state.
+
+    Each wall's force is the negated sum, over active particles in stable-id
+    order, of that wall's force on them (gravity excluded): a bed of weight
+    ``W`` at rest pushes the floor ``z-`` with ``(0, 0, -W)``.  Torques are
+    about each face's centre.  Evaluated like :meth:`contact_forces`; see
+    :class:`grainsim.engine.observables.WallForces`.
+    """
     e = engine
     p = e.particles
     forces, touch = _wall_contacts(e)
@@ -170,7 +190,33 @@ def _branch_weights(engine: Any, start: np.ndarray, x_first: np.ndarray, bounds:
 
 
 def stress(engine: Any, region: Any = None) -> Stress:
-    """Love–Weber contact stress and kinetic stress over the box or a region (Pa)."""
+    """Love–Weber contact stress and kinetic stress over the box or a region (Pa).
+
+    Compression is positive, as in soil mechanics.  Every particle–particle
+    and particle–wall contact counts with the fraction of its branch
+    segment (centre to centre, or wall contact point to centre) inside the
+    region, which makes the result the exact average of the contact stress
+    over the region; see :mod:`grainsim.engine.observables`.  A region is
+    half-open, ``lo <= x < hi``, so regions that tile the box split every
+    contact and particle once (``sum sigma_k V_k = sigma V``); the box
+    itself (``region=None``) is closed.
+
+    Parameters
+    ----------
+    region : (lo, hi), optional
+        Corners of an axis-aligned box (m).  Default: the simulation box.
+
+    Returns
+    -------
+    Stress
+        ``contact`` and ``kinetic`` (3, 3) tensors, their ``total``, the
+        ``volume`` and ``region``.
+
+    Raises
+    ------
+    ValueError
+        When ``region`` is not a pair of finite 3-vectors with ``lo < hi``.
+    """
     e = engine
     p = e.particles
     bounds = validate_region(region, e.box.lo, e.box.hi)
@@ -197,7 +243,13 @@ def stress(engine: Any, region: Any = None) -> Stress:
 
 
 def energy(engine: Any) -> dict[str, float]:
-    """Energies (J): kinetic, rotational, gravitational potential, elastic, total."""
+    """Energies (J): kinetic, rotational, gravitational potential, elastic, total.
+
+    ``elastic`` is the energy stored in the contact springs, normal and
+    tangential, particle–particle, particle–wall and particle–mesh (see
+    :func:`grainsim.physics.contact_models.spring_energy`); the potential is
+    ``-m g . x``.  Sums run over active particles in stable-id order.
+    """
     e = engine
     p = e.particles
     order = p.internal_index()
@@ -223,7 +275,11 @@ def energy(engine: Any) -> dict[str, float]:
 
 
 def frozen_force(engine: Any) -> np.ndarray:
-    """Force (N) of the contacts and boundaries on the frozen particles together, (3,)."""
+    """Force (N) of the contacts and walls on the frozen particles together, shape (3,).
+
+    Gravity is left out; summed over active frozen particles in stable-id
+    order, from the forces of the last step.  Zero without frozen particles.
+    """
     p = engine.particles
     order = p.internal_index()
     pick = (p["frozen"] & p["active"])[order]
@@ -232,7 +288,18 @@ def frozen_force(engine: Any) -> np.ndarray:
 
 
 def mesh_forces(engine: Any) -> dict[str, dict[str, Any]]:
-    """Force and torque the particles exert on each mesh, at the last step."""
+    """Force and torque the particles exert on each mesh, at the last step.
+
+    Returns
+    -------
+    dict
+        ``{name: {"force": (3,), "torque": (3,), "point": (3,), "contacts": int}}``:
+        force (N), torque (N m) about ``point`` (m): the rotation point
+        (moving with any translation) for a rotating mesh, else the
+        origin moved with the mesh.  Each contact's force acts on the mesh
+        at the contact point ``c - (r - delta / 2) en``, negated; sums run
+        over contacts in (stable particle id, triangle) order.
+    """
     meshes = engine.meshes
     force, torque, points = meshes.forces_on_meshes(engine.time)
     counts = meshes.contact_counts()

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..boundaries.mesh import Mesh
-from ..contact.find import DEVICES, validate_grid
+from ..contact.devices import DEVICES
+from ..contact.find import validate_grid
 from ..contact.periodic import periodic_reach_check, validate_periodic, wrap_positions
 from ..contact.validation import (
     validate_cell_size,
@@ -34,7 +35,7 @@ from ..sources.insertion import Insertion
 from .threads import validate_threads
 
 __all__ = ["DEFAULT_MAX_OVERLAP", "DEFAULT_REORDER_EVERY", "DEFAULT_SKIN_FRACTION", "DEFAULTS",
-           "Options", "validate_options"]
+           "Options", "configuration", "validate_options"]
 
 #: Default Verlet skin, as a fraction of the largest radius.
 DEFAULT_SKIN_FRACTION = 0.4
@@ -284,3 +285,21 @@ def validate_options(positions: Any, radii: Any, options: dict[str, Any]) -> Opt
                    wall_material, densities, tables, model, o["rolling_model"], roll_code,
                    grid, cell_size, skin, dt, g, max_overlap, int(reorder_every), threads,
                    outlets, insertions, o["meshes"], device)
+
+
+def configuration(engine: Any) -> dict[str, Any]:
+    """The options (but ``threads``) that rebuild ``engine``'s configuration, as plain
+    values (see :meth:`grainsim.Simulation.config`)."""
+    e = engine
+    o = e.options
+    nb = e.neighbours
+    return {"box": (e.box.lo.tolist(), e.box.hi.tolist()),
+            "walls": tuple(e.box.walls), "periodic": tuple(e.box.periodic),
+            "material": list(o.materials), "wall_material": o.wall_material,
+            "model": e.model, "rolling_model": o.rolling_model, "grid": nb.grid,
+            "cell_size": nb.cell_size, "skin": nb.skin, "dt": e.dt,
+            "gravity": e.gravity.tolist(), "max_overlap": e.max_overlap,
+            "reorder_every": nb.reorder_every,
+            "outlets": [Outlet(**x.config()) for x in e.sinks.outlets],
+            "insertions": [Insertion(**x.config()) for x in e.sources.insertions],
+            "meshes": list(e.meshes.meshes)}

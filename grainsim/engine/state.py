@@ -4,6 +4,48 @@ Each part contributes its keys: the particles (stable-id order), the pair list
 (:class:`~grainsim.engine.neighbours.Neighbours`), every boundary, the sinks and
 the sources.  :func:`validated_state` checks every key before
 :func:`load_state` changes anything.
+
+Particle arrays are in stable-id (input) order, shape (N, ...).  The keys:
+
+- ``format`` (int): :data:`STATE_FORMAT`;
+- ``ids`` (N,) int64: the stable ids, ``0 .. N-1``;
+- ``radii`` (N,) float64 (m), ``types`` (N,) int64, ``active`` (N,) bool;
+- ``positions``, ``velocities``, ``angular_velocities`` (N, 3) float64
+  (m, m/s, rad/s); ``forces``, ``torques`` (N, 3) float64 (N, N m): those
+  of the last step, which the next step's first half kick uses;
+- ``wall_springs`` (N, W, 3) float64 (m): tangential springs with each wall
+  of ``sim.box.walls``;
+- ``pairs`` (M, 2) int64 and ``pair_springs`` (M, 3) float64 (m): the
+  candidate pair list (stable ids ``i < j``, rows sorted), touching or
+  not, with their tangential springs;
+- ``wall_rolling`` (N, W, H) and ``pair_rolling`` (M, H) float64: the
+  rolling model's history (EPSD2: ``H = 3``, the last rolling torque in
+  N m; ``H = 0`` without rolling history, and then a state may lack
+  these two keys);
+- ``pair_shifts`` (M, 3) int64: each pair's periodic image shift now
+  (separation ``(x_j + s L) - x_i``; zeros without periodic axes);
+- ``images`` (N, 3) int64: periodic image counters
+  (:attr:`grainsim.Simulation.images`);
+- ``verlet_reference`` (N, 3) float64 (m) and ``verlet_reference_images``
+  (N, 3) int64: positions and image counters at the last pair-list
+  build (the next rebuild happens exactly when it would have);
+- ``internal_order`` (N,) int64: the stable id held in each internal row
+  (the memory layout; it never changes results);
+- ``frozen`` (N,) bool; ``removed_step`` (N,) int64 (-1 while present) and
+  ``removed_by`` (N,) int64 (-1 present, -2 an open face, k outlet k);
+- ``outlet_counts`` (K,) int64 and ``outlet_masses`` (K,) float64 (kg) per
+  outlet; ``insertion_inserted``, ``insertion_missed``, ``insertion_batches``
+  (J,) int64 and ``insertion_masses`` (J,) float64 (kg) per insertion;
+- ``mesh_contacts`` (C, 2) int64 (stable id, global triangle index: the
+  mesh's offset in ``sim.meshes`` order plus its own index), sorted, with
+  ``mesh_springs`` (C, 3) float64 (m) and ``mesh_results`` (C, 7) float64
+  (force on the particle, contact point, touching) of the candidate
+  particle–triangle contacts; ``mesh_reference`` (U, 3) float64 (m): every
+  mesh's vertices where its triangles were last binned (a moving mesh's
+  vertices now follow from ``time``, see :class:`grainsim.Mesh`);
+- ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
+  ``dt`` (s), ``skin`` (m), and ``seconds_<phase>`` for each of
+  :data:`grainsim.engine.engine.PHASES`.
 """
 
 from __future__ import annotations
@@ -110,7 +152,8 @@ def make_state(engine: Any) -> dict[str, Any]:
                   "left": int(e.left), "dt": float(e.dt), "skin": float(nb.skin)})
     for phase in PHASES:
         state[f"seconds_{phase}"] = float(e.timings.get(phase, 0.0))
-    state.update(e.meshes.state_arrays(p))
+    for boundary in e.boundaries[1:]:  # the meshes, then any added
+        state.update(boundary.state_arrays(p))
     return state
 
 
@@ -151,11 +194,13 @@ def validated_state(engine: Any, state: Mapping[str, Any]
                                           np.int64 if kind == "i" else np.float64)
                              for k, (kind, shape) in MESH_STATE_ARRAYS.items()}}
     rolling = e.width - 3
-    missing = [k for k in STATE_KEYS if k not in state
+    extra = [k for b in e.boundaries[2:] for k in b.state_keys]
+    missing = [k for k in (*STATE_KEYS, *extra) if k not in state
                and not (rolling == 0 and k in ROLLING_KEYS)]
     if missing:
         raise ValueError(f"state lacks the key {missing[0]!r}")
-    unknown = sorted(set(state) - set(STATE_KEYS))
+    table = {**STATE_ARRAYS, **{k: v for b in e.boundaries for k, v in b.state_keys.items()}}
+    unknown = sorted(set(state) - set(STATE_KEYS) - set(table))
     if unknown:
         raise ValueError(f"state has unknown key {unknown[0]!r}")
     scalars = {key: state_integer(state, key) for key in STATE_INTEGERS}
@@ -175,7 +220,7 @@ def validated_state(engine: Any, state: Mapping[str, Any]
     sizes = {"N": n, "W": len(e.box.walls), "K": len(e.sinks.outlets),
              "J": len(e.sources.insertions), "H": rolling, "U": e.meshes.n_vertices}
     arrays: dict[str, np.ndarray] = {}
-    for key, (kind, shape) in STATE_ARRAYS.items():
+    for key, (kind, shape) in table.items():
         if key not in state:  # a rolling key of a state without rolling history (H = 0)
             arrays[key] = np.zeros(tuple(sizes.get(d, d) for d in shape))
             continue
@@ -274,7 +319,8 @@ def load_state(engine: Any, arrays: dict[str, np.ndarray], scalars: dict[str, An
         saved = np.concatenate([arrays["pair_springs"], arrays["pair_rolling"]], axis=1)
         pl.history = np.ascontiguousarray(saved[np.searchsorted(saved_key, key)])
     nb.reset(pl)
-    e.meshes.load_state(arrays, p, pl)
+    for boundary in e.boundaries[1:]:
+        boundary.load_state(arrays, p, pl)
     e.state_changed()
     e.time = scalars["time"]
     e.step_count = scalars["step_count"]

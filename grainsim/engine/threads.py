@@ -55,7 +55,7 @@ def threads(count: int | None) -> Iterator[int]:
     Examples
     --------
     >>> import numba
-    >>> from grainsim.threads import threads
+    >>> from grainsim.engine.threads import threads
     >>> before = numba.get_num_threads()
     >>> with threads(1) as n:
     ...     n, numba.get_num_threads()

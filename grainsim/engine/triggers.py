@@ -12,7 +12,7 @@ are attached with :meth:`grainsim.Simulation.add_writer`.
 
 Examples
 --------
->>> from grainsim.triggers import Periodic
+>>> from grainsim.engine.triggers import Periodic
 >>> trigger = Periodic(100, phase=50)
 >>> [step for step in range(0, 400) if trigger.active(step)]
 [50, 150, 250, 350]

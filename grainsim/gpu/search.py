@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..contact.center import center_layout
-from ..contact.find import CUDA_GRIDS
+from ..contact.devices import cuda_grid_refusal
 from ..contact.layout import GridLayout
 from ..contact.overlap import MAX_ENTRIES, overlap_layout
 from ..contact.pairs import Contacts
@@ -42,17 +42,13 @@ from .availability import require_cuda
 from .kernels import launch_config
 from .rows import DeviceContacts
 
-__all__ = ["DEVICE_GRIDS", "find_contacts_cuda"]
-
-#: Grids that run on the GPU (:data:`grainsim.contact.find.CUDA_GRIDS`).
-DEVICE_GRIDS = CUDA_GRIDS
+__all__ = ["find_contacts_cuda"]
 
 
 def _check_request(grid: str, periodic: Any) -> None:
-    if grid not in DEVICE_GRIDS:
-        raise NotImplementedError(
-            f"grid={grid!r} does not run on the GPU yet: device='cuda' supports "
-            f"grid={' or '.join(repr(g) for g in DEVICE_GRIDS)}")
+    refused = cuda_grid_refusal(grid)
+    if refused:
+        raise NotImplementedError(refused)
     if validate_periodic(periodic).any():
         raise NotImplementedError("periodic axes do not run on the GPU yet (device='cuda'); "
                                   "use device='cpu'")

@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from ..physics.contact_models import empty_pair_result
-from ..physics.history import PairList, apply_wraps
 from ..engine import device as seam
 from ..engine.engine import Engine
+from ..physics.contact_models import empty_pair_result
+from ..physics.history import PairList, apply_wraps
 from .arrays import as_device, empty
 from .availability import require_cuda
 from .kernels import launch_config

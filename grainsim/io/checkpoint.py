@@ -47,11 +47,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
-from ..sources.insertion import Insertion
 from ..boundaries.mesh import Mesh
-from ..sinks.outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
+from ..sinks.outlets import Outlet
+from ..sources.insertion import Insertion
 from .errors import SceneError
 from .files import atomic_path
 from .npz import read_npz

@@ -47,10 +47,10 @@ from typing import Any, TextIO
 import numba
 from tqdm import tqdm
 
-from ..simulation import PHASES, Simulation
 from ..engine.threads import max_threads
 from ..engine.threads import threads as thread_count
 from ..engine.triggers import Periodic
+from ..simulation import PHASES, Simulation
 from .checkpoint import CheckpointWriter, read_checkpoint
 from .errors import SceneError
 from .files import atomic_path

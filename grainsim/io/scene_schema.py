@@ -21,12 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from ..sources.insertion import Insertion
 from ..boundaries.mesh import Mesh
 from ..engine.observables import validate_region
-from ..sinks.outlets import Outlet
 from ..physics import FACES, Material
 from ..scenes import lattice_shape, lattice_spacing
+from ..sinks.outlets import Outlet
+from ..sources.insertion import Insertion
 from .errors import SceneError
 from .scene_tables import (
     DEFAULT_GAP,

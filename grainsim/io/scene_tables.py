@@ -201,7 +201,8 @@ def _interval(name: str, meaning: str, notes: str, extra: tuple[Key, ...] = ()) 
     ) + extra, notes="Give exactly one of ``every`` and ``interval``. " + notes)
 
 
-#: The ``params`` of each generated mesh shape: shape -> function name in :mod:`grainsim.mesh`.
+#: The ``params`` of each generated mesh shape: shape -> function name in
+#: :mod:`grainsim.boundaries.mesh`.
 MESH_SHAPE_FUNCTIONS = {"cylinder": "cylinder", "funnel": "funnel",
                         "plate_with_hole": "plate_with_hole"}
 

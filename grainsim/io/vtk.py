@@ -57,7 +57,7 @@ def particle_mesh(sim: Simulation, pairs: np.ndarray | None = None,
         computed when not given.
     wall_counts : (N,) int, optional
         Walls each particle touches
-        (:attr:`grainsim.observables.WallForces.particle_contacts`); computed
+        (:attr:`grainsim.engine.observables.WallForces.particle_contacts`); computed
         when not given.
     """
     if pairs is None:

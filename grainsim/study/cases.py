@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..contact import GRIDS
-from ..contact.find import CUDA_GRIDS, DEVICES
+from ..contact.devices import CUDA_GRIDS, DEVICES
 from ..packing import DISTRIBUTIONS, cube_side, random_radii
 from ..physics.materials import solid_volume
 

@@ -186,7 +186,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         The grids; the first is the reference of the contact check.
     threads : int
         Numba threads (0: all); set in the calling thread, as Numba's setting
-        is per thread, for the duration of the case (:func:`grainsim.threads.threads`).
+        is per thread, for the duration of the case (:func:`grainsim.engine.threads.threads`).
 
     Returns
     -------

@@ -52,10 +52,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .contact import find_contacts
-from .contact.validation import MAX_MAGNITUDE, validate_particles
-from .packing_dense import validate_seed_and_tolerance
-from .physics.materials import solid_volume
+from ..contact import find_contacts
+from ..contact.validation import MAX_MAGNITUDE, validate_particles
+from ..physics.materials import solid_volume
+from .dense import validate_seed_and_tolerance
 
 __all__ = ["poured_packing", "MAX_EVENTS", "HEIGHT_MAP_CELLS", "DENSE_CELLS"]
 
@@ -565,7 +565,7 @@ def poured_packing(radii: Any, box: Any, *, seed: int = 0, max_overlap: float = 
 
     The floor is the box's ``z-`` face; its four side faces are walls; the
     ``z+`` face only bounds the bed (it must hold it).  Algorithm and
-    references: :mod:`grainsim.packing_poured`.  Equal spheres pour to a
+    references: :mod:`grainsim.packing.poured`.  Equal spheres pour to a
     solid fraction near 0.58 (loose random packing), every sphere resting on
     three others or walls (two at the lowest point of their circle), or on
     the floor.

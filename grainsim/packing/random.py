@@ -5,9 +5,9 @@
   detection: centres uniform in a cube sized for a given solid fraction, radii
   drawn from a named distribution.
 - :func:`dense_packing`: a dense random packing without overlaps of given
-  radii in a box (its home is :mod:`grainsim.packing_dense`).
+  radii in a box (:mod:`grainsim.packing.dense`).
 - :func:`poured_packing`: the bed a pour under gravity leaves, every sphere
-  resting on its neighbours (its home is :mod:`grainsim.packing_poured`).
+  resting on its neighbours (:mod:`grainsim.packing.poured`).
 """
 
 from __future__ import annotations
@@ -16,12 +16,9 @@ import math
 
 import numpy as np
 
-from .packing_dense import PackingError, dense_packing
-from .packing_poured import poured_packing
-from .physics.materials import solid_volume
+from ..physics.materials import solid_volume
 
-__all__ = ["DISTRIBUTIONS", "PackingError", "cube_side", "dense_packing", "poured_packing",
-           "random_packing", "random_radii"]
+__all__ = ["DISTRIBUTIONS", "cube_side", "random_packing", "random_radii"]
 
 #: Radius distributions understood by :func:`random_radii`.
 DISTRIBUTIONS = ("uniform", "bidisperse", "volume", "lognormal")

@@ -75,13 +75,13 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from .contact import find_contacts
-from .contact.find import validate_grid
-from .contact.layout import cell_keys
-from .contact.validation import MAX_MAGNITUDE, validate_particles
-from .physics.materials import solid_volume
-from .physics.walls import FACES, Box
-from .engine.threads import threads
+from ..contact import find_contacts
+from ..contact.find import validate_grid
+from ..contact.layout import cell_keys
+from ..contact.validation import MAX_MAGNITUDE, validate_particles
+from ..engine.threads import threads
+from ..physics.materials import solid_volume
+from ..physics.walls import FACES, Box
 
 __all__ = ["dense_packing", "PackingError", "DEFAULT_MAX_ITERATIONS", "START_FRACTION",
            "GROW_BELOW", "GROWTH_MAX", "GROWTH_MIN", "MOMENTUM", "MAX_STEP", "HEADROOM",
@@ -469,7 +469,7 @@ def dense_packing(radii: Any, box: Any, *, walls: Iterable[str] = FACES, seed: i
     spheres at box solid fraction 0.60 and wide distributions at 0.62-0.67,
     and measures the bulk fraction away from the walls.  A box that asks for
     more than fits fails after the iteration limit or earlier (see
-    ``max_iterations``).  Algorithm and references: :mod:`grainsim.packing_dense`.
+    ``max_iterations``).  Algorithm and references: :mod:`grainsim.packing.dense`.
 
     Parameters
     ----------
