@@ -3,7 +3,13 @@
 A user error (a bad option or scene, an output folder that cannot be used, a
 scheduler that cannot be reached, an interrupt) ends a command with one line
 on standard error and a non-zero exit status, never a traceback;
-``grainsim --debug COMMAND`` shows the traceback too.
+``grainsim --debug COMMAND`` shows the traceback too.  A command that goes on
+in a way worth knowing (--threads beyond the cores, a checkpoint's copy of a
+moved mesh file) says so once on standard error: ``grainsim: warning: ...``.
+
+--threads N (run, detect, compare): an integer >= 0, 0 meaning all the
+threads Numba can use (NUMBA_NUM_THREADS); a negative count is refused, and
+more than Numba can use runs on all of them with a warning.
 """
 
 from __future__ import annotations
@@ -12,21 +18,23 @@ import argparse
 import math
 import sys
 import time
+import warnings
 
 import numpy as np
 
 from . import __version__
 from .contact import GRIDS, find_contacts
+from .notices import GrainsimWarning
 from .packing import DISTRIBUTIONS, random_packing
-from .threads import threads
+from .threads import resolve_threads, threads
 
 
 def _detect(args: argparse.Namespace) -> int:
     """Contact detection on a random packing with every grid, checked against each other.
 
-    ``--threads N`` holds for the command only (0: keep the current count).
+    ``--threads N`` holds for the command only (0: all threads).
     """
-    with threads(args.threads or None) as count:
+    with threads(resolve_threads(args.threads, "--threads")) as count:
         return _detect_with(args, count)
 
 
@@ -86,10 +94,17 @@ def _run(args: argparse.Namespace) -> int:
         print("grainsim run: error: give a SCENE file or --resume CHECKPOINT (not both)",
               file=sys.stderr)
         return 2
+    resolve_threads(args.threads, "--threads")  # named as the option; the run applies it
     options = dict(directory=args.out, checkpoint_every=args.checkpoint_every,
                    quiet=args.quiet, threads=args.threads, overwrite=args.overwrite)
     result = (run_scene(args.scene, **options) if args.resume is None
               else resume_run(args.resume, **options))
+    if result.status == "finished":
+        print(f"grainsim: the run of {args.resume} is already finished (step {result.step}): "
+              f"nothing to resume, nothing written; its outputs are in "
+              f"{result.checkpoint.parent if result.checkpoint else result.directory}",
+              file=sys.stderr)
+        return 0
     if result.status == "interrupted":
         print(f"grainsim: interrupted at step {result.step}; checkpoint {result.checkpoint}; "
               f"continue with: grainsim run --resume {result.checkpoint}", file=sys.stderr)
@@ -102,7 +117,10 @@ def _run(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     """Run the built-in demo scene and say where its output is."""
     from .io.demo import DEFAULT_DEMO_DIRECTORY, run_demo
+    from .io.output_folder import check_folder_path
 
+    if args.out is not None:
+        check_folder_path(args.out)
     if not args.quiet:
         print(f"grainsim demo: 1,000 spheres settling for 10,000 steps, outputs into "
               f"{args.out or DEFAULT_DEMO_DIRECTORY} (the very first grainsim run compiles "
@@ -115,17 +133,28 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     """The seed's experiment: every grid over a sweep of (rmin, rmax); see grainsim.study."""
+    from .io.output_folder import check_folder_path
     from .study import SweepOptions, prepare, run_sweep
     from .study.cases import QUICK_OPTIONS
 
     base = QUICK_OPTIONS if args.quick else SweepOptions()
     sized = {name: getattr(base, name) if getattr(args, name) is None else getattr(args, name)
              for name in QUICK_SIZED}
-    args.out = args.out or ("grainsim-compare-quick" if args.quick else "grainsim-compare")
+    if args.out is None:
+        args.out = "grainsim-compare-quick" if args.quick else "grainsim-compare"
+    check_folder_path(args.out)
+    if args.large_fraction is not None and "bidisperse" not in args.distributions:
+        raise ValueError(f"--large-fraction applies to the bidisperse distribution only, which "
+                         f"this sweep does not run (--distributions "
+                         f"{' '.join(args.distributions)}); add bidisperse or leave "
+                         f"--large-fraction out")
+    if args.scheduler is None:  # cases run here: say now if --threads exceeds this machine
+        resolve_threads(args.threads, "--threads")
     options = SweepOptions(rmin=tuple(sized["rmin"]), rmax=tuple(sized["rmax"]), n=sized["n"],
                            steps=sized["steps"], repeats=sized["repeats"],
                            distributions=tuple(args.distributions),
-                           large_fraction=args.large_fraction, grids=tuple(args.grids),
+                           large_fraction=base.large_fraction if args.large_fraction is None
+                           else args.large_fraction, grids=tuple(args.grids),
                            cell_sizes=tuple(args.cell_sizes), skin=args.skin, scene=args.scene,
                            readings=base.readings if args.readings is None
                            else tuple(args.readings), solid_fraction=args.solid_fraction,
@@ -198,9 +227,10 @@ def _add_compare(commands) -> None:
                          choices=DISTRIBUTIONS, metavar="NAME",
                          help=f"radius distributions, from {', '.join(DISTRIBUTIONS)} "
                               f"(default %(default)s)")
-    compare.add_argument("--large-fraction", type=float, default=default.large_fraction,
-                         help="bidisperse: number fraction of large particles "
-                              "(default %(default)s)")
+    compare.add_argument("--large-fraction", type=float, default=None,
+                         help=f"bidisperse: number fraction of large particles (default "
+                              f"{default.large_fraction}); refused when --distributions has "
+                              f"no bidisperse")
     compare.add_argument("--grids", nargs="+", default=list(default.grids), metavar="GRID",
                          help="grids to compare; the first is the reference of the contact "
                               "check (default %(default)s)")
@@ -224,7 +254,8 @@ def _add_compare(commands) -> None:
                               + ", ".join(f"{k} {v}" for k, v in DEFAULT_SOLID_FRACTION.items())
                               + ")")
     compare.add_argument("--threads", type=int, default=default.threads,
-                         help="Numba threads per case (0: all cores)")
+                         help="Numba threads per case (0: all; more than the machine's "
+                              "cores: all, with a warning; default %(default)s)")
     compare.add_argument("--seed", type=int, default=default.seed)
     compare.add_argument("--device", choices=("cpu", "cuda"), default=default.device,
                          help="where the settle scene's steps (or the detect scene's "
@@ -264,7 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("--solid-fraction", type=float, default=0.5)
     detect.add_argument("--grids", nargs="+", default=["center", "overlap"],
                         choices=sorted(GRIDS))
-    detect.add_argument("--threads", type=int, default=0, help="Numba threads (0: all)")
+    detect.add_argument("--threads", type=int, default=0,
+                        help="Numba threads (0: all; more than the cores: all, with a warning)")
     detect.add_argument("--seed", type=int, default=0)
     _add_debug(detect)
     detect.set_defaults(func=_detect)
@@ -280,7 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "(by default such a folder is refused)")
     run.add_argument("--checkpoint-every", type=int, metavar="N",
                      help="write a checkpoint every N steps (0: none)")
-    run.add_argument("--threads", type=int, help="Numba threads (0: all)")
+    run.add_argument("--threads", type=int,
+                     help="Numba threads (overrides the scene's run.threads; 0: all; more "
+                          "than the cores: all, with a warning)")
     run.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     _add_debug(run)
     run.set_defaults(func=_run)
@@ -313,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        return _call(args)
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -335,6 +369,25 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"grainsim: error: {_message(error)}", file=sys.stderr)
         return 1
+
+
+def _call(args: argparse.Namespace) -> int:
+    """Run the command; each distinct :class:`GrainsimWarning` printed once, on one line."""
+    shown: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if not issubclass(category, GrainsimWarning):
+            return previous(message, category, filename, lineno, file, line)
+        text = " ".join(str(message).split())
+        if text not in shown:
+            shown.add(text)
+            print(f"grainsim: warning: {text}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", GrainsimWarning)
+        previous = warnings.showwarning
+        warnings.showwarning = show
+        return args.func(args)
 
 
 if __name__ == "__main__":

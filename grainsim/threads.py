@@ -14,7 +14,7 @@ from contextlib import contextmanager
 import numba
 import numpy as np
 
-__all__ = ["threads", "max_threads", "validate_threads"]
+__all__ = ["threads", "max_threads", "resolve_threads", "validate_threads"]
 
 
 def max_threads() -> int:
@@ -35,6 +35,50 @@ def validate_threads(count, name: str = "threads") -> int | None:
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) \
             or not 1 <= count <= max_threads():
         raise ValueError(f"{name} must be an integer in [1, {max_threads()}], got {count!r}")
+    return int(count)
+
+
+def resolve_threads(count, name: str = "threads") -> int | None:
+    """A thread count as commands and scenes give it: 0 is all, more than all is all.
+
+    The one rule of ``grainsim run``, ``detect`` and ``compare --threads`` and
+    of a scene's ``run.threads``: an integer >= 0, 0 meaning every thread
+    Numba can use (:func:`max_threads`).  More than that is not an error (a
+    scene or sweep written on a larger machine still runs, and results do
+    not depend on the count): it is reduced to :func:`max_threads` with a
+    :class:`~grainsim.notices.GrainsimWarning` saying so.
+
+    Parameters
+    ----------
+    count : int or None
+        None keeps the current setting (returned as None).
+    name : str
+        The option's name, for the error message.
+
+    Returns
+    -------
+    int or None
+        In ``[1, max_threads()]``, or None.
+
+    Raises
+    ------
+    ValueError
+        When ``count`` is not None and not an integer >= 0.
+    """
+    if count is None:
+        return None
+    top = max_threads()
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+        raise ValueError(f"{name} must be an integer >= 0 (0: all {top} threads), "
+                         f"got {count!r}")
+    if count == 0:
+        return top
+    if count > top:
+        from .notices import warn
+
+        warn(f"{int(count)} threads asked for, more than the {top} Numba can use here "
+             f"(NUMBA_NUM_THREADS); using {top}")
+        return top
     return int(count)
 
 

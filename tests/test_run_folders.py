@@ -11,6 +11,7 @@ import warnings
 from pathlib import Path
 
 import numba
+import numpy as np
 import pytest
 from test_mesh_io import SCENE as MESH_SCENE
 from test_output_safety import one_line_error, pvd_files
@@ -43,8 +44,8 @@ def runs(tmp_path_factory):
 def test_a_foreign_checkpoint_is_not_resumed_over_another_runs_outputs(runs, tmp_path, capsys):
     root, scene = runs
     other = tmp_path / "other"
-    run_scene(scene, directory=other, quiet=True, stop_at=40,
-              checkpoint_every=0)
+    another = make_scene(tmp_path, (3, 4, 4), steps=50, vtk_every=25, log_every=10)
+    run_scene(another, directory=other, quiet=True, checkpoint_every=0)
     # another run's outputs, no checkpoint.npz; a checkpoint of run1 dropped beside them
     assert not (other / "checkpoint.npz").exists()
     shutil.copyfile(root / "run1" / "checkpoint.npz", other / "foreign.npz")
@@ -102,7 +103,7 @@ def test_resume_refuses_to_stop_before_the_checkpoint(runs, tmp_path):
     folder = tmp_path / "run1"
     shutil.copytree(root / "run1", folder)
     before = snapshot(folder)
-    with pytest.raises(ValueError, match="stop_at 30 .* step 60"):
+    with pytest.raises(ValueError, match=r"stop_at 30 .*\(step 60\)"):
         resume_run(folder / "checkpoint.npz", quiet=True, stop_at=30)
     assert snapshot(folder) == before
 
@@ -125,7 +126,9 @@ def test_a_checkpoint_resumes_with_its_own_mesh_once_the_file_moved(tmp_path, ca
 
     with pytest.warns(GrainsimWarning, match="drum.stl.*not found.*checkpoint's copy"):
         loaded = read_checkpoint(first.checkpoint)
-    assert loaded.simulation.meshes[0].triangles == whole.simulation.meshes[0].triangles
+    for name in ("vertices", "triangles"):
+        np.testing.assert_array_equal(getattr(loaded.simulation.meshes[0], name),
+                                      getattr(whole.simulation.meshes[0], name))
 
 
 # ---- misleading messages --------------------------------------------------------------
@@ -148,9 +151,9 @@ def test_threads_follow_one_rule():
     for bad in (-1, -5, 1.5, True, "2"):
         with pytest.raises(ValueError, match=r"threads must be an integer >= 0 \(0: all"):
             resolve_threads(bad)
-    assert resolve_threads(None) is None and resolve_threads(0) is None
+    assert resolve_threads(None) is None and resolve_threads(0) == top
     assert resolve_threads(top) == top
-    with pytest.warns(GrainsimWarning, match=f"999.*{top}"):
+    with pytest.warns(GrainsimWarning, match=f"999 threads asked for, more than the {top}"):
         assert resolve_threads(999) == top
 
 
@@ -172,7 +175,7 @@ def test_cli_threads_refuse_negative_and_warn_above_the_cores(runs, tmp_path, ca
     before = numba.get_num_threads()
     assert main([*base, *out, "--threads", "999"]) == 0
     err = capsys.readouterr().err
-    assert f"grainsim: warning: --threads 999 is more than the {top}" in err
+    assert f"grainsim: warning: 999 threads asked for, more than the {top}" in err
     assert numba.get_num_threads() == before
 
 

@@ -49,6 +49,7 @@ else:  # pragma: no cover - Python 3.10 only
 
 from ..insertion import Insertion
 from ..mesh import Mesh
+from ..notices import warn
 from ..outlets import Outlet
 from ..physics.materials import Material
 from ..simulation import Simulation
@@ -162,10 +163,17 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
     Raises
     ------
     SceneError
-        Naming the file: missing, not a ``.npz`` archive (a scene file or CSV
-        given by mistake), not a grainsim checkpoint, of another format, a
-        damaged ``meta`` entry, or a state the simulation refuses (naming the
-        key).
+        Naming the file: missing, empty, not a ``.npz`` archive (a scene file
+        or CSV given by mistake), not a grainsim checkpoint, of another
+        format, a damaged ``meta`` entry, or a state the simulation refuses
+        (naming the key).
+
+    Warns
+    -----
+    GrainsimWarning
+        When a mesh file of the scene is no longer where the run read it:
+        the mesh the checkpoint holds is used (as it is when the file was
+        edited since), so a moved or deleted file does not matter.
     """
     path = Path(path)
     if path.is_dir():
@@ -259,15 +267,29 @@ def _scene_config(text: str, path: Path) -> dict:
 
     The config returned is the stored one (written with every default
     explicit); checking it again turns a damaged or hand-made entry into a
-    SceneError here rather than a traceback later.
+    SceneError here rather than a traceback later.  A ``[[meshes]]`` file
+    that is no longer there is not read (the simulation runs the mesh the
+    checkpoint holds): a :class:`~grainsim.notices.GrainsimWarning` says so,
+    and that table is left out of the check.
     """
     try:
         config = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SceneError(f"the checkpoint's scene is not valid TOML: {error}",
                          path=path) from None
+    checked = copy.deepcopy(config)
+    meshes = checked.get("meshes")
+    if isinstance(meshes, list):
+        gone = [m for m in meshes if isinstance(m, dict) and isinstance(m.get("file"), str)
+                and not Path(m["file"]).is_file()]
+        for mesh in gone:
+            warn(f"{path}: mesh {mesh.get('name', '')!r}: its file {mesh['file']} is not found; "
+                 f"the checkpoint's copy of the mesh is used")
+        checked["meshes"] = [m for m in meshes if not any(m is g for g in gone)]
+        if not checked["meshes"]:
+            del checked["meshes"]
     try:
-        validate_config(SceneContext(None, key_lines(text)), copy.deepcopy(config))
+        validate_config(SceneContext(None, key_lines(text)), checked)
     except SceneError as error:
         raise SceneError(f"the checkpoint's scene is refused: {error}", path=path) from None
     return config

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TextIO
 
+from .output_folder import check_folder_path
 from .runner import RunResult, run_scene
 from .scene import parse_scene
 
@@ -62,8 +63,10 @@ def run_demo(directory: str | Path | None = None, *, quiet: bool = False,
     """Run the demo scene, writing into ``directory`` (default ``./grainsim-demo``).
 
     The folder is claimed like :func:`grainsim.io.run_scene`'s: a previous
-    demo's outputs there are refused unless ``overwrite``.
+    demo's outputs there are refused unless ``overwrite``, and an empty path
+    is refused.
     """
-    out = Path(directory if directory is not None else DEFAULT_DEMO_DIRECTORY)
+    out = check_folder_path(directory) if directory is not None \
+        else Path(DEFAULT_DEMO_DIRECTORY)
     scene = parse_scene(DEMO_SCENE, path=Path("demo.toml"))
     return run_scene(scene, directory=out, quiet=quiet, stream=stream, overwrite=overwrite)

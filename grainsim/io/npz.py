@@ -55,8 +55,8 @@ def read_npz(path: str | Path, what: str, text_hint: str = "") -> dict[str, np.n
     Raises
     ------
     SceneError
-        Naming the file: not a ``.npz`` archive (and whether it is text), a
-        damaged archive, or an entry holding Python objects.
+        Naming the file: empty, not a ``.npz`` archive (and whether it is
+        text), a damaged archive, or an entry holding Python objects.
     """
     path = Path(path)
     try:
@@ -65,6 +65,9 @@ def read_npz(path: str | Path, what: str, text_hint: str = "") -> dict[str, np.n
     except OSError as error:
         raise SceneError(f"cannot read the {what}: {error.strerror or error}",
                          path=path) from None
+    if not head:
+        raise SceneError(f"not a {what}: the file is empty (0 bytes), truncated or never "
+                         f"finished writing", path=path)
     if head[:4] not in _ZIP_MAGIC:
         kind = f"it is a text file{text_hint}" if _looks_like_text(head) else \
             "it is not a NumPy .npz archive"

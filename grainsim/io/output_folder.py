@@ -4,9 +4,9 @@ Every command that writes results (``grainsim run``, ``grainsim demo``,
 ``grainsim compare`` and the Python functions behind them) claims its output
 folder with :func:`claim_output_folder` before it writes anything:
 
-1. the folder is created if missing; a path naming a file, or a folder that
-   cannot be created or written, is an :class:`OutputFolderError` (one line,
-   no traceback in the CLI);
+1. the folder is created if missing; an empty path (``--out ''``), a path
+   naming a file, or a folder that cannot be created or written, is an
+   :class:`OutputFolderError` (one line, no traceback in the CLI);
 2. the folder is locked (:class:`FolderLock`): a lock file ``.grainsim.lock``
    holding the process id and host.  A second command claiming the folder
    while the first runs is refused, naming that process.  A lock left by a
@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover - not POSIX; grainsim runs on POSIX syst
     fcntl = None  # type: ignore[assignment]
 
 __all__ = ["LOCK_NAME", "MODES", "FolderLock", "OutputFolderError", "OutputNames",
-           "claim_output_folder"]
+           "check_folder_path", "claim_output_folder"]
 
 #: The lock file of a folder a command is writing into.
 LOCK_NAME = ".grainsim.lock"
@@ -231,6 +231,24 @@ class FolderLock:
         self.release()
 
 
+def check_folder_path(folder: str | os.PathLike) -> Path:
+    """``folder`` as a Path; an empty path (``--out ''``) is refused.
+
+    ``Path("")`` is the current folder: an empty option would otherwise write
+    there unasked.  Give ``"."`` for the current folder.
+
+    Raises
+    ------
+    OutputFolderError
+        For an empty (or all-blank) path.
+    """
+    text = os.fspath(folder)
+    if not str(text).strip():
+        raise OutputFolderError(f"the output folder path is empty ({text!r}); give a folder "
+                                f"('.' for the current folder)", Path("."))
+    return Path(text)
+
+
 def _make_folder(folder: Path) -> None:
     if folder.exists() and not folder.is_dir():
         raise OutputFolderError(f"output folder {folder} is a file, not a folder", folder)
@@ -250,7 +268,8 @@ def claim_output_folder(folder: str | Path, outputs: OutputNames, *, mode: str =
     Parameters
     ----------
     folder : str or Path
-        The output folder (created with its parents if missing).
+        The output folder (created with its parents if missing); not an
+        empty path.
     outputs : OutputNames
         What the command writes there.
     mode : {"new", "overwrite", "continue"}
@@ -267,7 +286,7 @@ def claim_output_folder(folder: str | Path, outputs: OutputNames, *, mode: str =
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    folder = Path(folder)
+    folder = check_folder_path(folder)
     _make_folder(folder)
     with FolderLock(folder):
         in_way = outputs.existing(folder)

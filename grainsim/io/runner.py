@@ -22,14 +22,17 @@ current chunk of steps finish, writes a checkpoint of that step and stops
 checkpoint.  Every file is complete on disk at all times (atomic renames, a
 log flushed per row), so whatever stops the run, the outputs so far and the
 last checkpoint stay readable, and a resumed run writes exactly the outputs
-the uninterrupted run would have.
+the uninterrupted run would have.  A finished run resumed is left as it is:
+nothing runs and nothing is written (status ``"finished"``).
 
 The output folder is claimed first (:mod:`grainsim.io.output_folder`): created,
 locked against a second run, and refused when it holds a previous run's
 outputs unless ``overwrite`` (delete them first) or resuming in place.  A
-resumed run writes into the checkpoint's own folder by default; into another
-folder, it first copies the frames the ``.pvd`` index lists, so every
-``.pvd`` lists only files that exist beside it.
+resumed run writes into the checkpoint's own folder by default, where the
+outputs must be its own run's: another ``checkpoint.npz`` there, or (from a
+checkpoint of another name) another run's log or scene, is refused before
+anything is written.  Into another folder, it first copies the frames the
+``.pvd`` index lists, so every ``.pvd`` lists only files that exist beside it.
 """
 
 from __future__ import annotations
@@ -47,15 +50,26 @@ from typing import Any, TextIO
 import numba
 from tqdm import tqdm
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10 only
+    import tomli as tomllib
+
 from ..simulation import PHASES, Simulation
-from ..threads import max_threads
+from ..threads import resolve_threads
 from ..threads import threads as thread_count
 from ..triggers import Periodic
 from .checkpoint import CheckpointWriter, read_checkpoint
 from .errors import SceneError
 from .files import atomic_path
 from .log import LogWriter, timing_summary
-from .output_folder import OutputFolderError, OutputNames, claim_output_folder
+from .output_folder import (
+    OutputFolderError,
+    OutputNames,
+    check_folder_path,
+    claim_output_folder,
+    describe_files,
+)
 from .scene import Scene, read_scene
 from .vtk import VTKWriter
 
@@ -84,7 +98,9 @@ class RunResult:
 
     Attributes
     ----------
-    status : {"completed", "interrupted"}
+    status : {"completed", "interrupted", "finished"}
+        ``"finished"``: a finished run was resumed; nothing ran and nothing
+        was written.
     step : int
         Step count at the end.
     steps_run : int
@@ -221,10 +237,16 @@ class Runner:
         """Run to the scene's last step (or to ``stop_at``, as if interrupted there).
 
         The output folder is claimed (created, locked, checked) first and
-        unlocked at the end, however the run ends.
+        unlocked at the end, however the run ends.  A simulation already at
+        the last step (a finished run resumed) runs nothing and writes
+        nothing: the result has status ``"finished"`` and the summary the
+        folder holds, if any.
 
         Raises
         ------
+        ValueError
+            When resuming, for a ``stop_at`` not after the simulation's step
+            (before anything is written).
         OutputFolderError
             When the folder cannot be used (before anything is written).
         grainsim.SimulationError
@@ -232,6 +254,12 @@ class Runner:
         grainsim.WriterError
             When an output fails; likewise.
         """
+        start = self.sim.step_count
+        if start > 0 and start >= self.total_steps:
+            return self._finished()
+        if stop_at is not None and start > 0 and stop_at <= start:
+            raise ValueError(f"stop_at {stop_at} is not after the step the run resumes at "
+                             f"(step {start})")
         checkpoint = self.directory / CHECKPOINT_NAME
         resume = f", continue that run with --resume {checkpoint}" if checkpoint.exists() \
             else ""
@@ -240,6 +268,14 @@ class Runner:
                                  advice=f"pass --overwrite (overwrite=True) to replace them"
                                         f"{resume}, or choose another output folder"):
             return self._run(stop_at)
+
+    def _finished(self) -> RunResult:
+        """A finished run resumed: nothing runs, nothing is written (its summary is kept)."""
+        kept = (self.frames_from or self.directory) / SUMMARY_NAME
+        summary = kept.read_text(encoding="utf-8") if kept.is_file() else ""
+        checkpoint = self.resume_state.get("checkpoint")
+        return RunResult("finished", self.sim.step_count, 0, self.directory,
+                         Path(checkpoint) if checkpoint else None, summary, self.sim)
 
     def _frames_so_far(self, start_step: int) -> list[tuple[float, int]]:
         """The resumed index's frames up to ``start_step`` whose files are in the folder.
@@ -369,9 +405,14 @@ class _BeforeLast(Periodic):
 
 
 def _scene_threads(threads: int | None, scene: Scene) -> int | None:
-    """The thread count a run uses: the argument, else ``run.threads``; 0 or None: all."""
-    threads = scene.config["run"]["threads"] if threads is None else threads
-    return min(int(threads), max_threads()) if threads else None
+    """The thread count a run uses: the argument, else ``run.threads``; 0: all.
+
+    More than Numba can use is reduced to that, with a warning
+    (:func:`grainsim.threads.resolve_threads`); a negative count is refused.
+    """
+    if threads is None:
+        return resolve_threads(scene.config["run"]["threads"], "run.threads")
+    return resolve_threads(threads, "threads")
 
 
 def _scene_inputs(scene: Scene) -> tuple[Path | None, ...]:
@@ -398,7 +439,9 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
     quiet : bool
         No progress bar, no summary printed.
     threads : int, optional
-        Numba threads (overrides ``run.threads``; 0: all).
+        Numba threads (overrides ``run.threads``; 0: all).  More than Numba
+        can use (:func:`grainsim.threads.max_threads`) runs on all of them,
+        with a :class:`~grainsim.notices.GrainsimWarning`.
     stop_at : int, optional
         Stop after this step as an interrupt would (checkpoint written).
     stream : file, optional
@@ -415,20 +458,26 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
     ------
     SceneError
         For a bad scene, before anything runs.
+    ValueError
+        For a negative ``threads`` or a bad ``checkpoint_every``, before
+        anything runs.
     OutputFolderError
-        When the output folder is a file, not writable, in use by another run,
-        or holds a previous run's outputs (and not ``overwrite``).
+        When the output folder is an empty path, a file, not writable, in use
+        by another run, or holds a previous run's outputs (and not
+        ``overwrite``).
     SimulationError
         When a step fails.
     """
+    out = check_folder_path(directory) if directory is not None else None
     if not isinstance(scene, Scene):
         scene = read_scene(scene)
+    count = _scene_threads(threads, scene)
     sim = scene.build_simulation()
-    out = Path(directory) if directory is not None else scene.output_directory
+    out = out if out is not None else scene.output_directory
     runner = Runner(scene, sim, out, checkpoint_every=checkpoint_every, quiet=quiet,
                     stream=stream, folder_mode="overwrite" if overwrite else "new",
                     inputs=_scene_inputs(scene))
-    with thread_count(_scene_threads(threads, scene)):
+    with thread_count(count):
         return runner.run(stop_at=stop_at)
 
 
@@ -445,23 +494,38 @@ def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
     new output folder, checked like :func:`run_scene`'s (``overwrite``
     applies to it); the frames listed so far are linked or copied into it.
 
+    A checkpoint of a finished run is left as it is: nothing runs, nothing
+    is written, wherever ``directory`` points; the result's status is
+    ``"finished"``.  A scene's mesh file that is no longer where the run
+    read it is not needed: the checkpoint holds the mesh (see
+    :func:`~grainsim.io.read_checkpoint`).
+
     Raises
     ------
     SceneError
         For a file that is not a grainsim checkpoint of a scene.
+    ValueError
+        For a ``stop_at`` not after the checkpoint's step, or a bad
+        ``threads`` or ``checkpoint_every``, before anything is written.
     OutputFolderError
         As :func:`run_scene`; also when resuming in place would replace a
-        ``checkpoint.npz`` other than the one resumed, or with ``overwrite``
-        in place (it would delete the run being resumed).
+        ``checkpoint.npz`` other than the one resumed, or the outputs of
+        another run (a folder without ``checkpoint.npz`` whose log or scene
+        are not the checkpoint's run's), or with ``overwrite`` in place (it
+        would delete the run being resumed).
     """
+    if directory is not None:
+        directory = check_folder_path(directory)
     loaded = read_checkpoint(checkpoint)
     if loaded.scene is None:
         raise SceneError("this checkpoint holds no scene (saved from Python); continue it "
                          "with grainsim.load_checkpoint", path=loaded.path)
-    state = loaded.runner
+    state = dict(loaded.runner, checkpoint=str(loaded.path))
     source = Path(checkpoint).resolve().parent
     out = Path(directory) if directory is not None else source
-    if out.resolve() == source:
+    count = _scene_threads(threads, loaded.scene)
+    finished = loaded.simulation.step_count >= loaded.scene.total_steps(loaded.simulation.dt)
+    if not finished and out.resolve() == source:  # (a finished run writes nothing: Runner.run)
         if overwrite:
             raise OutputFolderError(f"overwrite would delete the run being resumed in {out}; "
                                     f"resume in place without it, or give another output "
@@ -472,14 +536,45 @@ def resume_run(checkpoint: str | Path, *, directory: str | Path | None = None,
                 f"{own} is another checkpoint, which resuming {checkpoint} in its folder "
                 f"would replace; resume from {own}, or give another output folder", out,
                 [CHECKPOINT_NAME])
-        mode = "continue"
-    else:
-        mode = "overwrite" if overwrite else "new"
+        if not own.exists():
+            _check_own_outputs(source, loaded)
+    mode = "continue" if out.resolve() == source else "overwrite" if overwrite else "new"
     if checkpoint_every is None and "checkpoint_every" in state:
         checkpoint_every = int(state["checkpoint_every"])
     runner = Runner(loaded.scene, loaded.simulation, out, checkpoint_every=checkpoint_every,
                     quiet=quiet, stream=stream, resume_state=state, folder_mode=mode,
                     frames_from=source)
-    with thread_count(_scene_threads(threads, loaded.scene)):
+    with thread_count(count):
         return runner.run(stop_at=stop_at)
+
+
+def _check_own_outputs(folder: Path, loaded: Any) -> None:
+    """Refuse to resume ``loaded`` in ``folder`` (no ``checkpoint.npz``) over another run.
+
+    Without a ``checkpoint.npz`` of its own, the run outputs in the folder
+    are the checkpoint's run's only if its ``scene.used.toml`` is the
+    checkpoint's scene and its ``log.csv`` begins with the checkpoint's log
+    (the run continued past the checkpoint, or was stopped at it).
+    Anything else (another run's log, frames without a log) would be
+    replaced, or mixed with the resumed run's outputs.
+    """
+    found = RUN_OUTPUTS.existing(folder)
+    if not found:
+        return
+    log = loaded.runner.get("log")
+    scene_path, log_path = folder / SCENE_NAME, folder / LOG_NAME
+    own = isinstance(log, str) and scene_path.is_file() and log_path.is_file()
+    if own:
+        try:
+            with open(log_path, encoding="utf-8", newline="") as handle:
+                own = handle.read().startswith(log) and tomllib.loads(
+                    scene_path.read_text(encoding="utf-8")) == tomllib.loads(
+                    loaded.scene.to_toml())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            own = False
+    if not own:
+        raise OutputFolderError(
+            f"{folder} holds another run's outputs ({describe_files(found)}) and no "
+            f"{CHECKPOINT_NAME}; resuming {loaded.path} in its folder would replace them or "
+            f"mix its outputs with them; give another output folder (--out)", folder, found)
 

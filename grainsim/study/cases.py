@@ -245,12 +245,11 @@ def validate_options(options: SweepOptions) -> None:
     if not any(a <= b for a in options.rmin for b in options.rmax):
         raise ValueError(f"no pair with rmin <= rmax: every rmin {list(options.rmin)} exceeds "
                          f"every rmax {list(options.rmax)}")
-    for name in ("n", "steps", "repeats"):
+    # n: a case needs two particles to have a pair to find.
+    for name, least in (("n", 2), ("steps", 1), ("repeats", 1)):
         value = getattr(options, name)
-        if not (_is_integer(value) and value >= 1):
-            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    if options.n < 2:
-        raise ValueError(f"n must be at least 2, got {options.n}")
+        if not (_is_integer(value) and value >= least):
+            raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
     if not options.distributions:
         raise ValueError("give at least one distribution")
     for distribution in options.distributions:
@@ -259,6 +258,12 @@ def validate_options(options: SweepOptions) -> None:
                              f"{', '.join(DISTRIBUTIONS)}")
     if not (_is_real(options.large_fraction) and 0 < options.large_fraction <= 1):
         raise ValueError(f"large fraction must lie in (0, 1], got {options.large_fraction!r}")
+    if options.large_fraction != SweepOptions.large_fraction \
+            and "bidisperse" not in options.distributions:
+        raise ValueError(f"large fraction {options.large_fraction!r} (--large-fraction) applies "
+                         f"to the bidisperse distribution only, which this sweep does not run "
+                         f"(distributions {', '.join(options.distributions)}); add bidisperse "
+                         f"or leave the large fraction out")
     if options.scene not in SCENES:
         raise ValueError(f"unknown scene {options.scene!r}; choose from {', '.join(SCENES)}")
     readings = options.resolved_readings()
@@ -298,7 +303,8 @@ def validate_options(options: SweepOptions) -> None:
                          f"bed would rise above the box; use at most "
                          f"{MAX_SETTLE_SOLID_FRACTION}")
     if not (_is_integer(options.threads) and options.threads >= 0):
-        raise ValueError(f"threads must be an integer >= 0 (0: all), got {options.threads!r}")
+        raise ValueError(f"threads must be an integer >= 0 (0: all threads), got "
+                         f"{options.threads!r}")
     if not (_is_integer(options.seed) and options.seed >= 0):
         raise ValueError(f"seed must be an integer >= 0, got {options.seed!r}")
     if options.device not in DEVICES:

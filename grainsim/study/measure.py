@@ -18,7 +18,7 @@ import numpy as np
 
 from ..contact import build_grid, find_contacts
 from ..contact.touch import touching
-from ..threads import max_threads
+from ..threads import resolve_threads
 from ..threads import threads as numba_threads
 from . import engine
 from .cases import Case, GridVariant
@@ -185,8 +185,10 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
     variants : list of GridVariant
         The grids; the first is the reference of the contact check.
     threads : int
-        Numba threads (0: all); set in the calling thread, as Numba's setting
-        is per thread, for the duration of the case (:func:`grainsim.threads.threads`).
+        Numba threads (0: all; more than the machine's Numba can use: all,
+        with a warning, :func:`grainsim.threads.resolve_threads`); set in the
+        calling thread, as Numba's setting is per thread, for the duration of
+        the case (:func:`grainsim.threads.threads`).
 
     Returns
     -------
@@ -195,7 +197,7 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         ``contacts_match`` is False where a grid's contacts (or, for the settle
         scene, its final state) differ from the reference's.
     """
-    with CASE_LOCK, numba_threads(threads or max_threads()) as used_threads:
+    with CASE_LOCK, numba_threads(resolve_threads(threads)) as used_threads:
         t0 = time.perf_counter()
         positions, radii = initial_state(case)
         placement_seconds = time.perf_counter() - t0

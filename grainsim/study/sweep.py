@@ -24,7 +24,12 @@ from typing import Any
 from tqdm import tqdm
 
 from ..io.files import atomic_path
-from ..io.output_folder import OutputFolderError, OutputNames, claim_output_folder
+from ..io.output_folder import (
+    OutputFolderError,
+    OutputNames,
+    check_folder_path,
+    claim_output_folder,
+)
 from .cases import (
     Case,
     GridVariant,
@@ -137,8 +142,18 @@ def option_differences(stored: dict[str, Any], options: SweepOptions) -> list[st
             now.get(name, missing)]
 
 
+def _check_something_to_resume(out: Path) -> None:
+    """Refuse ``resume`` where no sweep was started: no ``sweep.json``, no ``results.csv``."""
+    if not ((out / OPTIONS_FILE).is_file() or (out / RESULTS_FILE).is_file()):
+        where = "" if out.is_dir() else " (no such folder)"
+        raise OutputFolderError(f"nothing to resume in {out}{where}: it holds no "
+                                f"{OPTIONS_FILE} or {RESULTS_FILE}; run the sweep without "
+                                f"--resume to start it", out)
+
+
 def _check_resumable(out: Path, options: SweepOptions) -> None:
     """Refuse to resume the sweep in ``out`` with options other than its own."""
+    _check_something_to_resume(out)
     stored_path = out / OPTIONS_FILE
     results = out / RESULTS_FILE
     if not stored_path.exists():
@@ -179,7 +194,8 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
         ``overwrite``.
     resume : bool
         Keep the finished cases of ``out/results.csv`` and run only the
-        others; the options must be those of ``out/sweep.json``.
+        others; the options must be those of ``out/sweep.json``.  A folder
+        holding neither (nothing to resume) is refused.
     overwrite : bool
         Delete a previous sweep's files in ``out`` first.
     scheduler : str, optional
@@ -200,8 +216,9 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
     ValueError
         On a bad option, before any case runs.
     OutputFolderError
-        When ``out`` cannot be used (a file, not writable, in use by another
-        sweep, a previous sweep's files, or other options on ``resume``).
+        When ``out`` cannot be used (an empty path, a file, not writable, in
+        use by another sweep, a previous sweep's files, or on ``resume``
+        nothing to resume or other options).
     SchedulerError
         When the scheduler cannot be reached; nothing is created.
     ContactMismatchError
@@ -212,7 +229,10 @@ def run_sweep(options: SweepOptions, out: Path | str, *, resume: bool = False,
     """
     if resume and overwrite:
         raise ValueError("give one of resume (--resume) and overwrite (--overwrite), not both")
+    out = check_folder_path(out)
     cases, variants = prepare(options)
+    if resume:
+        _check_something_to_resume(out)
     client = None
     if scheduler is not None:
         from .cluster import DEFAULT_SCHEDULER_TIMEOUT, connect
