@@ -358,8 +358,8 @@ SCHEMA: tuple[Table, ...] = (
         Key("dt", "number or auto", 'Time step; ``"auto"``: '
             ":func:`grainsim.physics.default_time_step`.", default="auto", unit="s",
             bound="> 0"),
-        Key("threads", "integer", "Numba threads (0: all); results do not depend on it.",
-            default=0, bound=">= 0"),
+        Key("threads", "integer", "Numba threads (0: all; more than Numba can use: all, "
+            "with a warning); results do not depend on it.", default=0, bound=">= 0"),
     ), required=True, notes="Give exactly one of ``steps`` and ``time``."),
     Table("output", "What the run writes, and where.", (
         Key("directory", "string", "The output folder, relative to the current folder; "
