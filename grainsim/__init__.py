@@ -29,6 +29,7 @@ __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid
 from . import scenes
 from .boundaries import mesh
 from .boundaries.mesh import Mesh
+from .engine.notices import GrainsimWarning
 from .engine.observables import ContactForces, Stress, WallForces
 from .engine.triggers import Periodic, PeriodicTime, Trigger
 from .physics import Material
@@ -36,7 +37,7 @@ from .simulation import Simulation, SimulationError, WriterError
 from .sinks.outlets import Outlet, Removed
 from .sources.insertion import Insertion
 
-__all__ += ["ContactForces", "Insertion", "Material", "Mesh", "Outlet", "Periodic", "PeriodicTime",
+__all__ += ["ContactForces", "GrainsimWarning", "Insertion", "Material", "Mesh", "Outlet", "Periodic", "PeriodicTime",
             "Removed", "Simulation", "SimulationError", "Stress", "Trigger", "WallForces",
             "WriterError", "mesh", "scenes"]
 from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint
