@@ -38,8 +38,8 @@ from .sinks.outlets import Outlet, Removed
 from .sources.insertion import Insertion
 
 __all__ += ["ContactForces", "GrainsimWarning", "Insertion", "Material", "Mesh", "Outlet",
-            "Periodic", "PeriodicTime", "Removed", "Simulation", "SimulationError", "Stress", "Trigger", "WallForces",
-            "WriterError", "mesh", "scenes"]
+            "Periodic", "PeriodicTime", "Removed", "Simulation", "SimulationError", "Stress",
+            "Trigger", "WallForces", "WriterError", "mesh", "scenes"]
 from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint
 
 __all__ += ["CheckpointWriter", "LogWriter", "VTKWriter", "load_checkpoint", "load_scene",
