@@ -327,6 +327,34 @@ class MeshWalls:
     def discard(self) -> None:
         self._pending = None
 
+    def grow(self, new_ids: np.ndarray) -> None:
+        """Particles appended at the end of the internal order (an insertion batch).
+
+        They get empty candidate rows: they were placed clear of everything, and
+        the pair list rebuilt with them makes the next evaluation search again.
+        Without these rows the committed list would be shorter than the
+        particle arrays, and the kernels reading it per particle
+        (:meth:`elastic_energy`) would read past its end.
+        """
+        k = len(new_ids)
+        if k == 0:
+            return
+        self.cand_start = np.concatenate([self.cand_start,
+                                          np.full(k, self.cand_start[-1], np.int64)])
+        self._ids_at_build = np.concatenate([self._ids_at_build,
+                                             np.asarray(new_ids, np.int64)])
+
+    def _check_sizes(self, n: int) -> None:
+        """The committed list matches ``n`` particles (the kernels do not check bounds)."""
+        c = len(self.cand_tri)
+        if len(self.cand_start) != n + 1 or len(self._ids_at_build) != n or \
+                int(self.cand_start[-1]) != c or len(self.history) != c or \
+                len(self.result) != c:
+            raise RuntimeError(f"mesh candidate list out of step with the particles: "
+                               f"{len(self.cand_start) - 1} particle rows and {c} candidates "
+                               f"for {n} particles (history {len(self.history)}, results "
+                               f"{len(self.result)})")
+
     # ---- observables ----------------------------------------------------------------
     def forces_on_meshes(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Force (M, 3), torque (M, 3) on each mesh and the points (M, 3) torques are about.
@@ -364,6 +392,7 @@ class MeshWalls:
         """Energy (J) in the mesh contacts of the last evaluation, the meshes at time ``t``."""
         if not self.meshes or len(self.cand_tri) == 0:
             return 0.0
+        self._check_sizes(positions.shape[0])
         self._move_to(t)
         g = self._cur
         return float(mesh_elastic_energy(model_code, order, positions, radii, types, active,

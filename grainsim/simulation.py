@@ -1772,6 +1772,7 @@ class Simulation:
         self._removed_by[new] = -1
         self.n = n1
         if self._ready:
+            self._meshes.grow(self._ids[new])  # the mesh candidate list is per particle too
             old = self._pairs
             old.start = np.concatenate([old.start, np.full(k, old.start[-1])])
             self._pairs = self._build(self._x, self._active, self._ids, self._radii, old,

@@ -1,0 +1,51 @@
+"""Hostile use of the engine (issue 23): per-particle structures that insertion, outlets,
+reordering or a loaded state could leave short or stale, and bad input refused early."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import grainsim
+from grainsim.mesh import plate_with_hole
+
+MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                        restitution=0.5, friction=0.5)
+HOPPER_BOX = ((-0.02, -0.02, -0.02), (0.02, 0.02, 0.03))
+
+
+def plate_and_insertion(**options):
+    """An outlet plate at z = 0 and batches placed just above it (candidates at once)."""
+    mesh = plate_with_hole((0.03, 0.03), (0.004, 0.004), name="plate")
+    insertion = grainsim.Insertion(((-0.01, -0.01, 0.0011), (0.01, 0.01, 0.004)),
+                                   rate=20000, radius=1e-3, every=100, seed=3,
+                                   velocity=(0.0, 0.0, -0.5))
+    return grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=HOPPER_BOX,
+                                           material=MAT, meshes=[mesh], insertions=[insertion],
+                                           **options)
+
+
+def test_mesh_candidates_grow_with_an_insertion_batch():
+    # The candidate list is per particle: a batch must extend it, or energy() (so the
+    # LogWriter) reads past its end in the kernel (a segfault in issue 23).
+    sim = plate_and_insertion()
+    for _ in range(3):
+        sim.run(100)  # a batch after each 100 steps
+        walls = sim._meshes
+        assert len(walls.cand_start) == sim.n + 1
+        assert len(walls._ids_at_build) == sim.n
+        assert np.any(walls.result[:, 6] == 1.0)  # mesh springs to count
+        energy = sim.energy()
+        again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
+        assert again.energy() == energy
+    sim.mesh_forces()
+    sim.run(1)  # the next step searches the candidates of the new particles
+    assert len(sim._meshes.cand_start) == sim.n + 1
+
+
+def test_a_short_mesh_candidate_list_is_refused_before_the_kernel():
+    sim = plate_and_insertion().run(100)
+    walls = sim._meshes
+    walls.cand_start = walls.cand_start[:-5]
+    with pytest.raises(RuntimeError, match="mesh candidate list out of step"):
+        sim.energy()
