@@ -126,11 +126,15 @@ class MeshWalls:
                 raise ValueError(f"mesh {name!r} (bounds {lo.tolist()} .. {hi.tolist()}) is "
                                  f"not inside the box lo={box.lo.tolist()} "
                                  f"hi={box.hi.tolist()} at t = 0")
-            if model == "linear" and mesh.material is not None and (
-                    mesh.material.normal_stiffness is None
-                    or mesh.material.tangential_stiffness is None):
-                raise ValueError(f"model='linear' needs normal_stiffness and "
-                                 f"tangential_stiffness on mesh {name!r}'s material")
+            # The fields the model reads, as the constructor asks of every material
+            # (a mesh's own material is not among those).
+            needed = {"linear": ("normal_stiffness", "tangential_stiffness"),
+                      "hooke": ("normal_stiffness", "normal_damping")}.get(model, ())
+            lacking = [field for field in needed if mesh.material is not None
+                       and getattr(mesh.material, field) is None]
+            if lacking:
+                raise ValueError(f"model={model!r} needs {' and '.join(needed)} on mesh "
+                                 f"{name!r}'s material; it lacks {' and '.join(lacking)}")
         self.skin = float(skin)
         nv = [len(m.vertices) for m in meshes]
         self.vertex_offset = np.concatenate([[0], np.cumsum(nv)]).astype(np.int64)

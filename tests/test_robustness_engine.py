@@ -49,3 +49,26 @@ def test_a_short_mesh_candidate_list_is_refused_before_the_kernel():
     walls.cand_start = walls.cand_start[:-5]
     with pytest.raises(RuntimeError, match="mesh candidate list out of step"):
         sim.energy()
+
+
+@pytest.mark.parametrize("model, fields, missing", [
+    ("hooke", {"normal_damping": 2000.0}, "normal_stiffness"),
+    ("hooke", {"normal_stiffness": 200.0}, "normal_damping"),
+    ("linear", {"normal_stiffness": 200.0}, "tangential_stiffness"),
+])
+def test_a_mesh_material_without_the_models_fields_is_refused(model, fields, missing):
+    # A hooke mesh without normal_stiffness exerted no force: particles fell through it.
+    full = dict(normal_stiffness=200.0, normal_damping=2000.0, tangential_stiffness=100.0)
+    particles = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                                  restitution=0.5, friction=0.5, **full)
+    wall = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
+                             restitution=0.5, friction=0.5, **fields)
+    mesh = plate_with_hole((0.03, 0.03), (0.004, 0.004), material=wall, name="plate")
+    with pytest.raises(ValueError, match=rf"model='{model}' needs .* on mesh 'plate'.*"
+                                         rf"lacks {missing}"):
+        grainsim.Simulation.from_arrays([[0.0, 0.0, 0.01]], [1e-3], box=HOPPER_BOX,
+                                        material=particles, meshes=[mesh], model=model)
+    # With every field it builds.
+    grainsim.Simulation.from_arrays([[0.0, 0.0, 0.01]], [1e-3], box=HOPPER_BOX,
+                                    material=particles, model=model, meshes=[plate_with_hole(
+                                        (0.03, 0.03), (0.004, 0.004), material=particles)])
