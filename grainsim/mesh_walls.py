@@ -254,6 +254,67 @@ class MeshWalls:
         return self.grid.search(positions, radii, active, margin, geometry.x, geometry.n,
                                 geometry.bary, geometry.lo, geometry.hi, geometry.slack)
 
+    # ---- travel through a mesh ------------------------------------------------------
+    def crossing(self, old: np.ndarray, new: np.ndarray, radii: np.ndarray,
+                 active: np.ndarray, ids: np.ndarray, max_overlap: float,
+                 t: float) -> tuple[int, int, float] | None:
+        """The first particle (stable-id order) whose centre crossed a triangle this step.
+
+        A plane wall sees a sphere that went through it: its overlap, measured
+        from the wall's inner side, is beyond ``max_overlap``.  A triangle has
+        no inner side: a sphere that moved more than ``2 (1 - max_overlap) r``
+        in one step can be farther than ``(1 - max_overlap) r`` from the
+        triangle before and after passing through it, and no overlap shows.
+        Those particles' paths (``old`` to ``new`` centre, the meshes at time
+        ``t``) are tested against the triangles; slower ones cannot cross
+        without an overlap beyond the limit at the end of the step.
+
+        Returns
+        -------
+        (row, triangle, travel) or None
+            Internal row of the particle, global triangle index, distance
+            travelled (m).
+        """
+        if not self.meshes or len(radii) == 0:
+            return None
+        d = new - old
+        travel = np.sqrt(np.einsum("ij,ij->i", d, d))
+        fast = np.flatnonzero(active & (travel >= 2.0 * (1.0 - max_overlap) * radii))
+        if fast.size == 0:
+            return None
+        self._move_to(t)
+        g = self._cur
+        corner, lo, hi = g.x, g.lo, g.hi
+        e1, e2 = corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
+        for row in fast[np.argsort(ids[fast], kind="stable")]:
+            a, b = old[row], new[row]
+            near = np.flatnonzero(np.all((lo <= np.maximum(a, b)) & (hi >= np.minimum(a, b)),
+                                         axis=1))
+            if near.size == 0:
+                continue
+            # Moeller-Trumbore: a + s (b - a) = c0 + u e1 + v e2, 0 <= s <= 1, in the triangle.
+            seg = b - a
+            p = np.cross(seg, e2[near])
+            det = np.einsum("ij,ij->i", e1[near], p)
+            ok = np.abs(det) > 1e-300
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            q = a - corner[near, 0]
+            u = np.einsum("ij,ij->i", q, p) * inv
+            qe = np.cross(q, e1[near])
+            v = (qe @ seg) * inv
+            s = np.einsum("ij,ij->i", e2[near], qe) * inv
+            eps = 1e-9
+            hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1.0 + eps) & (s >= 0.0) & \
+                (s <= 1.0)
+            if hit.any():
+                return int(row), int(near[np.flatnonzero(hit)[0]]), float(travel[row])
+        return None
+
+    def triangle_name(self, tri: int) -> str:
+        """``mesh 'name' (triangle k)`` of a global triangle index."""
+        m = int(self.tri_mesh[tri])
+        return f"mesh {self.names[m]!r} (triangle {int(tri - self.tri_offset[m])})"
+
     # ---- the force pass -------------------------------------------------------------
     def add_forces(self, model_code, positions, velocities, omegas, radii, masses, types,
                    active, ids, pairs, t, dt, update, wall_flag, wall_springs, wall_force,

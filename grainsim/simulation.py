@@ -110,7 +110,7 @@ _SKIN_SLACK = 1.0 - 1e-6
 
 
 class SimulationError(RuntimeError):
-    """A step produced a non-finite state or an overlap beyond ``max_overlap``.
+    """A step failed: a non-finite state, an overlap beyond ``max_overlap``, a mesh crossed.
 
     Attributes
     ----------
@@ -395,7 +395,10 @@ class Simulation:
     max_overlap : float, optional
         Largest allowed overlap as a fraction of the (smaller) radius, in (0, 1).
         Initial overlaps beyond it raise ``ValueError``; during a run, a step
-        producing one raises :class:`SimulationError`.  Default 0.25.
+        producing one raises :class:`SimulationError`, and so does a step in
+        which a sphere's centre passes through a mesh triangle (a sphere
+        moving more than ``2 (1 - max_overlap) r`` per step can, with no
+        overlap to show).  Default 0.25.
     reorder_every : int, optional
         Reorder particles by grid cell every this many rebuilds (0: never).
     outlets : sequence of Outlet, optional
@@ -1878,7 +1881,8 @@ class Simulation:
         ------
         SimulationError
             When a step produces a non-finite state or an overlap beyond
-            ``max_overlap``; the state before that step is kept.
+            ``max_overlap``, or a sphere's centre passes through a mesh triangle
+            in one step; the state before that step is kept.
         WriterError
             When a writer raises; the state of the step it ran after is kept.
         """
@@ -2050,6 +2054,19 @@ class Simulation:
             self._active, self.dt, self.box.lo, self.box.hi, self._open, self._pairs.reference,
             x2, vh, wh, active2, self._periodic, self._lengths, self._images,
             self._pairs.reference_images, images2)
+        if self._meshes:  # through a triangle in one step: no overlap would show it
+            crossed = self._meshes.crossing(self._x, x2, self._radii, self._active, self._ids,
+                                            self.max_overlap, (self.step_count + 1) * self.dt)
+            if crossed is not None:
+                row, tri, travel = crossed
+                step = self.step_count + 1
+                bad = int(self._ids[row])
+                raise SimulationError(
+                    f"step {step}: particle {bad} has passed through "
+                    f"{self._meshes.triangle_name(tri)} in one step (it moved {travel:.3g} m, "
+                    f"more than 2 * (1 - max_overlap={self.max_overlap}) of its radius; "
+                    f"time step dt={self.dt:g} too large?); the simulation keeps the state "
+                    f"before this step", step, bad)
         removals = self._removals(x2, active2, left) if (left or self._outlets) else None
         removed_step, removed_by = self._removed_step, self._removed_by
         outlet_count, outlet_mass = self._outlet_count, self._outlet_mass

@@ -72,3 +72,45 @@ def test_a_mesh_material_without_the_models_fields_is_refused(model, fields, mis
     grainsim.Simulation.from_arrays([[0.0, 0.0, 0.01]], [1e-3], box=HOPPER_BOX,
                                     material=particles, model=model, meshes=[plate_with_hole(
                                         (0.03, 0.03), (0.004, 0.004), material=particles)])
+
+
+def _square(size, z, name):
+    v = np.array([[0.0, 0.0, z], [size, 0.0, z], [size, size, z], [0.0, size, z]])
+    return grainsim.Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), name=name)
+
+
+@pytest.mark.parametrize("speed", [400.0, 4000.0])
+def test_a_sphere_through_a_mesh_in_one_step_is_an_error_as_through_a_wall(speed):
+    # The plane wall sees the sphere beyond it (an overlap beyond max_overlap); a
+    # triangle has no inner side, so a sphere moving more than 1.5 radii a step passed
+    # through it silently.
+    size, r = 0.012, 1e-3
+    start = [[0.5 * size, 0.5 * size, 0.009]]
+    wall = grainsim.Simulation.from_arrays(start, [r], [[0.0, 0.0, -speed]],
+                                           box=([0, 0, 0.006], [size] * 3), walls=("z-",),
+                                           material=MAT)
+    with pytest.raises(grainsim.SimulationError, match="particle 0 has an overlap beyond"):
+        wall.run(3)
+    sim = grainsim.Simulation.from_arrays(start, [r], [[0.0, 0.0, -speed]],
+                                          box=([0, 0, 0], [size] * 3), walls=(), material=MAT,
+                                          meshes=[_square(size, 0.006, "floor")])
+    with pytest.raises(grainsim.SimulationError,
+                       match=r"step 1: particle 0 has passed through mesh 'floor' \(triangle "
+                             r"[01]\) in one step .* too large\?\); the simulation keeps the "
+                             r"state before this step") as info:
+        sim.run(3)
+    assert info.value.step == 1 and info.value.particle == 0
+    assert sim.step_count == 0
+    np.testing.assert_array_equal(sim.positions, start)
+
+
+def test_a_fast_sphere_that_misses_the_mesh_runs_on():
+    size, r = 0.012, 1e-3
+    sim = grainsim.Simulation.from_arrays([[0.5 * size, 0.5 * size, 0.009],
+                                           [0.5 * size, 0.5 * size, 0.003]], [r, r],
+                                          [[0.0, 0.0, 100.0], [300.0, 0.0, 0.0]],
+                                          box=([0, 0, 0], [size] * 3), walls=(), material=MAT,
+                                          meshes=[_square(size, 0.006, "floor")])
+    sim.run(3)  # up and away, and sideways under the mesh: both leave through open faces
+    assert sim.n_active == 0
+    assert [k for k in sim.removed().where] == ["z+", "x+"]
