@@ -58,7 +58,9 @@ class Insertion:
     Parameters
     ----------
     region : (lo, hi)
-        Where centres are placed (m), ``lo < hi``; clipped to the box.
+        Where centres are placed (m), ``lo < hi``; clipped to the box.  A
+        region entirely outside the box is refused when the insertion is
+        attached to a simulation (``ValueError``).
     rate : float, optional
         Particles per second.  Give exactly one of ``rate`` and ``mass_rate``.
     mass_rate : float, optional

@@ -1680,7 +1680,8 @@ class Simulation:
         ------
         ValueError
             When it is not an Insertion, its type is not a material index, its
-            name is taken, or it is attached to another simulation.
+            name is taken, its region lies outside the box, or it is attached
+            to another simulation.
         """
         if not isinstance(insertion, Insertion):
             raise ValueError(f"not a grainsim.Insertion: {insertion!r}")
@@ -1701,6 +1702,12 @@ class Simulation:
         name = insertion.name or f"insertion{len(self._insertions)}"
         if name in self._insertion_names:
             raise ValueError(f"an insertion named {name!r} is already attached")
+        # Batches place centres in the region clipped to the box: none outside it.
+        if np.any(np.minimum(insertion.hi, self.box.hi) <= np.maximum(insertion.lo,
+                                                                      self.box.lo)):
+            raise ValueError(f"insertion {name!r}: its region lo={insertion.lo.tolist()} "
+                             f"hi={insertion.hi.tolist()} lies outside the box "
+                             f"lo={self.box.lo.tolist()} hi={self.box.hi.tolist()}")
         insertion._owner = weakref.ref(self)
         insertion.density = float(self._densities[insertion.type])
         self._insertions.append(insertion)

@@ -272,6 +272,10 @@ def test_scene_files_with_insertions_and_outlets(tmp_path):
      "rate = 10.0\nmass_rate = 1.0\n", "exactly one of rate"),
     ("[[insertions]]\nregion = { lo = [0, 0, 0], hi = [0.02, 0.02, 0.02] }\nradius = 1e-3\n"
      "rate = 10.0\ntype = 2\n", "type 2 is not an index"),
+    ("[[insertions]]\nregion = { lo = [0.05, 0, 0], hi = [0.07, 0.02, 0.02] }\n"
+     "radius = 1e-3\nrate = 10.0\n",
+     r":\d+: insertions\[1\]\.region: region lo=\[0\.05, 0\.0, 0\.0\] "
+     r"hi=\[0\.07, 0\.02, 0\.02\] lies outside the box"),
     ("[[outlets]]\nregion = { lo = [0, 0, 1], hi = [1, 1, 0] }\n", "lo < hi"),
     ("[[outlets]]\nregion = { lo = [0, 0, 0], hi = [1, 1, 1] }\nsize = 3\n", "unknown key"),
 ])

@@ -114,3 +114,22 @@ def test_a_fast_sphere_that_misses_the_mesh_runs_on():
     sim.run(3)  # up and away, and sideways under the mesh: both leave through open faces
     assert sim.n_active == 0
     assert [k for k in sim.removed().where] == ["z+", "x+"]
+
+
+@pytest.mark.parametrize("region", [((0.05, -0.01, 0.0), (0.07, 0.01, 0.02)),
+                                    ((-0.01, -0.01, 0.03), (0.01, 0.01, 0.05))])
+def test_an_insertion_region_outside_the_box_is_refused(region):
+    # It was accepted, and every batch only counted its particles as missed.
+    def insertion():
+        return grainsim.Insertion(region, rate=1000.0, radius=1e-3, name="feed")
+
+    message = (r"insertion 'feed': its region lo=\[.*\] hi=\[.*\] lies outside the box "
+               r"lo=\[-0\.02, -0\.02, -0\.02\] hi=\[0\.02, 0\.02, 0\.03\]")
+    with pytest.raises(ValueError, match=message):
+        grainsim.Simulation.from_arrays(np.empty((0, 3)), np.empty(0), box=HOPPER_BOX,
+                                        material=MAT, insertions=[insertion()])
+    sim = grainsim.Simulation.from_arrays([[0.0, 0.0, 0.0]], [1e-3], box=HOPPER_BOX,
+                                          material=MAT)
+    with pytest.raises(ValueError, match=message):
+        sim.add_insertion(insertion())
+    assert sim.insertions == ()

@@ -476,7 +476,7 @@ def _region(ctx: SceneContext, key: str, raw: Any, schema: Table,
 _INSERTIONS = table("insertions")
 
 
-def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
+def _insertions(ctx: SceneContext, raw: Any, physics: dict, box: dict) -> list[dict]:
     """``[[insertions]]`` tables, checked by building each :class:`grainsim.Insertion`."""
     if not isinstance(raw, list):
         raise ctx.error("insertions", "expected an array of tables ([[insertions]])")
@@ -486,6 +486,10 @@ def _insertions(ctx: SceneContext, raw: Any, physics: dict) -> list[dict]:
         spec = dict(_table(ctx, key, item, _INSERTIONS))
         spec["region"] = _region(ctx, f"{key}.region", spec["region"],
                                  table("insertions.region"))
+        lo, hi = spec["region"]["lo"], spec["region"]["hi"]
+        if any(min(hi[a], box["hi"][a]) <= max(lo[a], box["lo"][a]) for a in range(3)):
+            raise ctx.error(f"{key}.region", f"region lo={lo} hi={hi} lies outside the box "
+                                             f"lo={box['lo']} hi={box['hi']}")
         if isinstance(spec["radius"], dict):
             _table(ctx, f"{key}.radius", spec["radius"], table("insertions.radius"))
         # The values themselves are the Insertion's to check (its messages name the key).
@@ -645,7 +649,7 @@ def validate_config(ctx: SceneContext, raw: dict) -> dict:
               "run": _run(ctx, raw["run"]),
               "output": _output(ctx, raw.get("output", {}))}
     if "insertions" in raw:
-        config["insertions"] = _insertions(ctx, raw["insertions"], physics)
+        config["insertions"] = _insertions(ctx, raw["insertions"], physics, box)
     if "outlets" in raw:
         config["outlets"] = _outlets(ctx, raw["outlets"])
     if "meshes" in raw:
