@@ -906,9 +906,10 @@ class Simulation:
         ------
         ValueError
             Naming the first bad key: missing or unknown keys, another
-            ``format``, a wrong shape or dtype, non-finite values, pairs that
-            are not valid sorted stable-id pairs, or radii, types, ``dt`` or
-            ``skin`` that differ from this simulation's.
+            ``format``, a wrong shape or dtype, non-finite values, active
+            particles outside the box, pairs that are not valid sorted
+            stable-id pairs, or radii, types, ``dt`` or ``skin`` that differ
+            from this simulation's.
         """
         arrays, scalars = self._validated_state(state)
         n = self.n
@@ -1111,6 +1112,16 @@ class Simulation:
         if np.any(arrays["active"] != (removed_by == -1)):
             raise ValueError("state['active'] disagrees with state['removed_by'] (a particle "
                              "is present exactly when it was not removed)")
+        # A particle present is in the box (one that left may be anywhere): the first
+        # step would otherwise blame the time step for the overlap with a wall.
+        x = arrays["positions"]
+        outside = np.flatnonzero(arrays["active"] & ((x < self.box.lo) | (x > self.box.hi))
+                                 .any(axis=1))
+        if outside.size:
+            k = int(outside[0])
+            raise ValueError(f"state['positions'][{k}] = {x[k].tolist()} is outside the box "
+                             f"lo={self.box.lo.tolist()} hi={self.box.hi.tolist()}, and "
+                             f"particle {k} is active (present)")
         for key in ("insertion_inserted", "insertion_missed", "insertion_batches"):
             if np.any(arrays[key] < 0):
                 raise ValueError(f"state[{key!r}] must hold counts >= 0")

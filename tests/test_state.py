@@ -184,6 +184,24 @@ def test_bad_pairs_and_particles_are_refused(reference):
         grainsim.Simulation.from_state_dict(middle, colour="red", **sim.config())
 
 
+@pytest.mark.parametrize("axis, value", [(2, -1e-3), (0, 1.0)])
+def test_an_active_particle_outside_the_box_is_refused_at_load(reference, axis, value):
+    # It loaded, and the first step blamed the time step ("dt too large?") for the
+    # overlap with a wall.
+    middle, _ = reference
+    positions = middle["positions"].copy()
+    positions[7, axis] = value
+    bad = dict(middle, positions=positions)
+    sim = make_sim()
+    before = sim.state_dict()
+    match = r"state\['positions'\]\[7\] = \[.*\] is outside the box lo=.* particle 7 is active"
+    with pytest.raises(ValueError, match=match):
+        sim.load_state_dict(bad)
+    assert_same(sim, grainsim.Simulation.from_state_dict(before, **sim.config()))
+    with pytest.raises(ValueError, match=match):
+        grainsim.Simulation.from_state_dict(bad, **sim.config())
+
+
 def test_checkpoint_of_a_python_simulation(tmp_path, reference):
     middle, straight = reference
     sim = grainsim.Simulation.from_state_dict(middle, **make_sim().config())
