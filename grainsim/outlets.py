@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit, prange
 
 from .observables import validate_region
+from .physics.walls import FACES
 
 __all__ = ["Outlet", "Removed", "mark_inside"]
 
@@ -46,7 +47,9 @@ class Outlet:
     ------
     ValueError
         When the region is not a pair of finite 3-vectors with ``lo < hi``, or
-        the name is not a non-empty word (letters, digits, ``_``, ``-``).
+        the name is not a non-empty word (letters, digits, ``_``, ``-``) or is
+        the name of a box face (``"x-"``, ..., ``"z+"``: those name the open
+        faces in :meth:`grainsim.Simulation.removed`).
     """
 
     def __init__(self, region: Any, *, name: str | None = None) -> None:
@@ -60,6 +63,10 @@ class Outlet:
                                  or not all(c.isalnum() or c in "_-" for c in name)):
             raise ValueError(f"outlet name must be a non-empty word (letters, digits, _ or -), "
                              f"got {name!r}")
+        if name in FACES:  # Removed.where names the open face a particle crossed so
+            raise ValueError(f"outlet name {name!r} is the name of a box face, which "
+                             f"Simulation.removed().where gives for particles that left "
+                             f"through it; choose another")
         self.name = name
 
     def config(self) -> dict[str, Any]:

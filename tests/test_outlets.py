@@ -128,6 +128,9 @@ def test_two_outlets_and_default_names():
     (None, None, "needs a region"),
     (((0, 0, 0), (1, 1, 1)), "a b", "name"),
     (((0, 0, 0), (1, 1, 1)), "", "name"),
+    # removed().where names the open face a particle crossed: "z-" would be ambiguous.
+    (((0, 0, 0), (1, 1, 1)), "z-", "outlet name 'z-' is the name of a box face"),
+    (((0, 0, 0), (1, 1, 1)), "y-", "outlet name 'y-' is the name of a box face"),
 ])
 def test_bad_outlets(region, name, match):
     with pytest.raises(ValueError, match=match):
