@@ -3,7 +3,8 @@
 An :class:`Outlet` is an axis-aligned box; after the drift of every step,
 each active particle whose centre lies in it (``lo <= x <= hi``) leaves the
 simulation before forces are computed, exactly as a particle crossing an
-open face does.  The simulation counts the particles and mass each outlet
+open face does.  Frozen particles (``Simulation(frozen=...)``) stay put, in an
+outlet too: outlets never remove them.  The simulation counts the particles and mass each outlet
 has taken (:meth:`grainsim.Simulation.outlet_totals`, the log's
 ``outlet_<name>_*`` columns) and keeps every removed particle's final state
 (:meth:`grainsim.Simulation.removed`).
@@ -31,7 +32,10 @@ __all__ = ["Outlet", "Removed", "mark_inside"]
 
 
 class Outlet:
-    """A box that removes every particle whose centre enters it.
+    """A box that removes every moving particle whose centre enters it.
+
+    Frozen particles are never removed: they stay where they are, as documented
+    for ``Simulation(frozen=...)``, even inside an outlet's region.
 
     Parameters
     ----------

@@ -361,7 +361,8 @@ class Simulation:
     frozen : array_like of bool, shape (N,), optional
         Particles that never move but take part in contacts (as LAMMPS' ``fix
         freeze``; the rough base of a chute).  They must start at rest; their
-        forces are still computed (:meth:`frozen_force`).  Default: none.
+        forces are still computed (:meth:`frozen_force`).  Outlets never
+        remove them.  Default: none.
     wall_material : Material, optional
         Material of the walls.  Default: each particle meets a wall of its own
         material.
@@ -1668,10 +1669,13 @@ class Simulation:
             codes.append(np.full(len(gone), -2, np.int64))
         if self._outlets:
             inside = np.empty(self.n, np.bool_)
+            # Frozen particles stay put, in an outlet too: outlets take moving ones only.
+            movable = active & ~self._frozen if self._any_frozen else active
             for k, outlet in enumerate(self._outlets):
-                if mark_inside(positions, active, outlet.lo, outlet.hi, inside):
+                if mark_inside(positions, movable, outlet.lo, outlet.hi, inside):
                     hit = np.flatnonzero(inside)
                     active[hit] = False
+                    movable[hit] = False
                     rows.append(hit)
                     codes.append(np.full(len(hit), k, np.int64))
         if not rows:

@@ -133,3 +133,19 @@ def test_an_insertion_region_outside_the_box_is_refused(region):
     with pytest.raises(ValueError, match=message):
         sim.add_insertion(insertion())
     assert sim.insertions == ()
+
+
+def test_a_frozen_particle_in_an_outlet_stays_put():
+    # Frozen particles "never move": an outlet removed one silently.
+    x = [[0.0, 0.0, 0.001], [0.005, 0.0, 0.004]]
+    drain = grainsim.Outlet(((-0.01, -0.01, -0.02), (0.01, 0.01, 0.002)), name="drain")
+    sim = grainsim.Simulation.from_arrays(x, [1e-3, 1e-3], [[0, 0, 0], [0, 0, -1.0]],
+                                          box=HOPPER_BOX, material=MAT,
+                                          frozen=[True, False], outlets=[drain])
+    sim.run(300)
+    assert sim.active.tolist() == [True, False]  # the moving one fell in and left
+    assert sim.outlet_totals()["drain"]["count"] == 1
+    assert sim.removed().ids.tolist() == [1]
+    np.testing.assert_array_equal(sim.positions[0], x[0])
+    again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
+    assert again.run(10).active.tolist() == [True, False]
