@@ -190,6 +190,17 @@ class _StepBuffers:
                    np.zeros((n, 3), np.int64))
 
 
+def _trigger_active(entry: WriterEntry, step: int) -> bool:
+    """``entry.trigger.active(step)``, which must be a bool (or 0 or 1)."""
+    value = entry.trigger.active(step)
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)) and value in (0, 1):
+        return bool(value)
+    raise TypeError(f"trigger {entry.trigger!r} of writer {entry.writer!r}: active({step}) "
+                    f"returned {type(value).__name__} {value!r}, not a bool")
+
+
 def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
     try:
         array = np.array(value, dtype=np.float64)
@@ -1846,6 +1857,10 @@ class Simulation:
         if not isinstance(trigger, Trigger):
             raise ValueError(f"trigger must be a grainsim Trigger (e.g. grainsim.Periodic(100)) "
                              f"or an integer period, got {trigger!r}")
+        if type(trigger).active is Trigger.active:
+            raise ValueError(f"trigger {trigger!r} ({type(trigger).__name__}) does not define "
+                             f"active(step): a Trigger subclass must say at which steps its "
+                             f"writer runs")
         self._writers.append(WriterEntry(writer, trigger))
         return writer
 
@@ -1878,12 +1893,15 @@ class Simulation:
         ------
         WriterError
             When a writer raises (its exception chained).
+        TypeError
+            When a trigger's ``active(step)`` returns something other than a
+            bool (naming the trigger and its writer).
         """
         step = self.step_count
         t0 = time.perf_counter()
         try:
             for entry in self._writers:
-                if entry.last_step == step or not (force or entry.trigger.active(step)):
+                if entry.last_step == step or not (force or _trigger_active(entry, step)):
                     continue
                 try:
                     entry.writer(self)
@@ -1907,6 +1925,9 @@ class Simulation:
             in one step; the state before that step is kept.
         WriterError
             When a writer raises; the state of the step it ran after is kept.
+        TypeError
+            When a trigger's ``active(step)`` does not return a bool (the
+            state of the step it was asked after is kept).
         """
         if isinstance(steps, bool) or not (isinstance(steps, (int, np.integer)) and steps >= 0):
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")

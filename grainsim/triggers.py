@@ -8,7 +8,10 @@ are attached with :meth:`grainsim.Simulation.add_writer`.
 - :class:`PeriodicTime` ``(interval, dt)``: every ``interval`` simulated seconds,
   rounded to whole steps;
 - :class:`Trigger`: the base class; subclass it and define :meth:`Trigger.active`
-  for anything else (a condition on the state, a list of steps, ...).
+  (returning a bool) for anything else (a condition on the state, a list of
+  steps, ...).  :meth:`grainsim.Simulation.add_writer` refuses a subclass
+  without ``active``, and a run stops with a ``TypeError`` naming the trigger
+  when it answers with anything but a bool (an array, say).
 
 Examples
 --------

@@ -91,6 +91,36 @@ def test_bad_writers_and_triggers(writer, trigger, match):
         falling_pair().add_writer(writer, trigger)
 
 
+def test_a_trigger_without_active_is_refused_when_attached():
+    # It escaped run() as a raw NotImplementedError from Trigger.active.
+    class Lazy(Trigger):
+        def __repr__(self):
+            return "Lazy()"
+
+    sim = falling_pair()
+    with pytest.raises(ValueError, match=r"trigger Lazy\(\) \(Lazy\) does not define "
+                                         r"active\(step\)"):
+        sim.add_writer(print, Lazy())
+    assert sim.writers == ()
+
+
+def test_a_trigger_answering_with_an_array_is_named():
+    # NumPy's "truth value of an array ... is ambiguous" escaped run() before.
+    class Steps(Trigger):
+        def active(self, step):
+            return np.array([step, step]) == 3
+
+        def __repr__(self):
+            return "Steps()"
+
+    sim = falling_pair()
+    sim.add_writer(print, Steps())
+    with pytest.raises(TypeError, match=r"trigger Steps\(\) of writer .*print.*: active\(1\) "
+                                        r"returned ndarray .*, not a bool"):
+        sim.run(5)
+    assert sim.step_count == 1  # the step it was asked after is kept
+
+
 def test_a_failing_writer_stops_the_run_with_the_last_step_intact():
     sim = falling_pair()
 
