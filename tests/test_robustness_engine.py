@@ -3,11 +3,13 @@ reordering or a loaded state could leave short or stale, and bad input refused e
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 
 import grainsim
 from grainsim.mesh import plate_with_hole
+from grainsim.physics.triangles import mesh_elastic_energy
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)
@@ -149,3 +151,23 @@ def test_a_frozen_particle_in_an_outlet_stays_put():
     np.testing.assert_array_equal(sim.positions[0], x[0])
     again = grainsim.Simulation.from_state_dict(sim.state_dict(), **sim.config())
     assert again.run(10).active.tolist() == [True, False]
+
+
+@pytest.mark.skipif(not numba.config.BOUNDSCHECK,
+                    reason="only under NUMBA_BOUNDSCHECK=1 (the second test run of .ci/run)")
+def test_bounds_checks_are_live():
+    # Numba's on-disk cache does not key on NUMBA_BOUNDSCHECK: a kernel cached without
+    # the checks would be reused, reading past the end silently.  .ci/run gives the
+    # checked run its own cache; this fails if the engine's kernels are unchecked.  The
+    # kernel is called with the engine's own argument types (no fresh specialisation),
+    # a candidate list two rows short, as the insertion bug of issue 23 left it.
+    sim = plate_and_insertion().run(100)
+    walls = sim._meshes
+    assert len(walls.cand_tri) > 0
+    walls._move_to(sim.time)
+    g = walls._cur
+    short = np.ascontiguousarray(walls.cand_start[:-2])
+    with pytest.raises(IndexError):
+        mesh_elastic_energy(sim._model_code, sim._internal_index(), sim._x, sim._radii,
+                            sim._types, sim._active, short, walls.cand_tri, g.x, g.n, g.bary,
+                            walls.tri_mesh, walls.result, walls.props, walls.history)
