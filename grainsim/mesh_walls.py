@@ -25,6 +25,7 @@ step leaves the mesh state as it was.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Sequence
 from typing import Any
@@ -278,8 +279,11 @@ class MeshWalls:
         if not self.meshes or len(radii) == 0:
             return None
         d = new - old
+        limit = 2.0 * (1.0 - max_overlap)
+        if math.sqrt(3.0) * float(np.abs(d).max()) < limit * float(radii.min()):
+            return None  # nobody moved far enough (the usual case: one pass over d)
         travel = np.sqrt(np.einsum("ij,ij->i", d, d))
-        fast = np.flatnonzero(active & (travel >= 2.0 * (1.0 - max_overlap) * radii))
+        fast = np.flatnonzero(active & (travel >= limit * radii))
         if fast.size == 0:
             return None
         self._move_to(t)

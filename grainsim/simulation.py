@@ -201,6 +201,17 @@ def _trigger_active(entry: WriterEntry, step: int) -> bool:
                     f"returned {type(value).__name__} {value!r}, not a bool")
 
 
+def _check_pair_list(pairs: PairList, n: int) -> None:
+    """The pair list's per-particle arrays cover ``n`` particles (the kernels do not check
+    bounds: a list left short by a change of N would be read past its end)."""
+    if pairs.neighbor_start.shape[0] != n + 1 or pairs.reference.shape[0] != n or \
+            pairs.history.shape[0] != len(pairs):
+        raise RuntimeError(f"pair list out of step with the particles: "
+                           f"{pairs.neighbor_start.shape[0] - 1} particle rows and "
+                           f"{pairs.history.shape[0]} springs for {n} particles and "
+                           f"{len(pairs)} pairs")
+
+
 def _as_vectors(name: str, value: Any, n: int) -> np.ndarray:
     try:
         array = np.array(value, dtype=np.float64)
@@ -1569,6 +1580,7 @@ class Simulation:
         rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
         potential = -float(np.sum(m * (x @ self.gravity)))
         pl = self._pairs
+        _check_pair_list(pl, self.n)
         elastic = pair_elastic_energy(self._model_code, pl.first, pl.second,
                                       pl.stable_order(self._ids),
                                       self._x, self._radii, self._types, self._active,
@@ -2029,6 +2041,7 @@ class Simulation:
         """
         timings = self.timings
         t0 = time.perf_counter()
+        _check_pair_list(pairs, positions.shape[0])
         wall_forces_sparse(self._model_code, positions, velocities, omegas, radii, masses,
                            types, active, self.box.lo, self.box.hi, self._wall_axis,
                            self._wall_upper, self._props, self.dt, update, wall_flag_in,
