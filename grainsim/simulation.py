@@ -98,7 +98,8 @@ class Simulation:
     frozen : array_like of bool, shape (N,), optional
         Particles that never move but take part in contacts (as LAMMPS' ``fix
         freeze``; the rough base of a chute).  They must start at rest; their
-        forces are still computed (:meth:`frozen_force`).  Default: none.
+        forces are still computed (:meth:`frozen_force`).  Outlets never
+        remove them.  Default: none.
     wall_material : Material, optional
         Material of the walls.  Default: each particle meets a wall of its own
         material.
@@ -132,7 +133,10 @@ class Simulation:
     max_overlap : float, optional
         Largest allowed overlap as a fraction of the (smaller) radius, in (0, 1).
         Initial overlaps beyond it raise ``ValueError``; during a run, a step
-        producing one raises :class:`SimulationError`.  Default 0.25.
+        producing one raises :class:`SimulationError`, and so does a step in
+        which a sphere's centre passes through a mesh triangle (a sphere
+        moving more than ``2 (1 - max_overlap) r`` per step can, with no
+        overlap to show).  Default 0.25.
     reorder_every : int, optional
         Reorder particles by grid cell every this many rebuilds (0: never).
     outlets : sequence of Outlet, optional
@@ -473,11 +477,12 @@ class Simulation:
         ------
         ValueError
             When it is not an Insertion, its type is not a material index, its
-            name is taken, or it is attached to another simulation.
+            name is taken, its region lies outside the box, or it is attached
+            to another simulation.
         """
         if self.device == "cuda" and isinstance(insertion, Insertion):
             raise NotImplementedError(cuda_refusal(self.grid, (), [insertion], ()))
-        self.engine.sources.attach(insertion, self, self.engine.densities)
+        self.engine.sources.attach(insertion, self, self.engine.densities, self.engine.box)
         self.engine.run_insertion(insertion)
         return insertion
 
@@ -539,6 +544,9 @@ class Simulation:
         ------
         WriterError
             When a writer raises (its exception chained).
+        TypeError
+            When a trigger's ``active(step)`` returns something other than a
+            bool (naming the trigger and its writer).
         """
         self._writers.fire(self, self.step_count, self.timings, force)
 
@@ -550,9 +558,13 @@ class Simulation:
         ------
         SimulationError
             When a step produces a non-finite state or an overlap beyond
-            ``max_overlap``; the state before that step is kept.
+            ``max_overlap``, or a sphere's centre passes through a mesh triangle
+            in one step; the state before that step is kept.
         WriterError
             When a writer raises; the state of the step it ran after is kept.
+        TypeError
+            When a trigger's ``active(step)`` does not return a bool (the
+            state of the step it was asked after is kept).
         """
         if isinstance(steps, bool) or not (isinstance(steps, (int, np.integer)) and steps >= 0):
             raise ValueError(f"steps must be an integer >= 0, got {steps!r}")

@@ -25,6 +25,7 @@ step leaves the mesh state as it was.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Sequence
 from typing import Any
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..contact.triangles import TriangleGrid
+from ..engine.errors import SimulationError
 from ..engine.neighbours import SkinRule
 from ..physics.materials import Material, pair_tables
 from ..physics.triangles import (
@@ -126,11 +128,15 @@ class MeshWalls:
                 raise ValueError(f"mesh {name!r} (bounds {lo.tolist()} .. {hi.tolist()}) is "
                                  f"not inside the box lo={box.lo.tolist()} "
                                  f"hi={box.hi.tolist()} at t = 0")
-            if model == "linear" and mesh.material is not None and (
-                    mesh.material.normal_stiffness is None
-                    or mesh.material.tangential_stiffness is None):
-                raise ValueError(f"model='linear' needs normal_stiffness and "
-                                 f"tangential_stiffness on mesh {name!r}'s material")
+            # The fields the model reads, as the constructor asks of every material
+            # (a mesh's own material is not among those).
+            needed = {"linear": ("normal_stiffness", "tangential_stiffness"),
+                      "hooke": ("normal_stiffness", "normal_damping")}.get(model, ())
+            lacking = [field for field in needed if mesh.material is not None
+                       and getattr(mesh.material, field) is None]
+            if lacking:
+                raise ValueError(f"model={model!r} needs {' and '.join(needed)} on mesh "
+                                 f"{name!r}'s material; it lacks {' and '.join(lacking)}")
         self.skin = float(skin)
         self.skin_rule = SkinRule(skin)
         self.state_keys = MESH_STATE_ARRAYS
@@ -250,6 +256,86 @@ class MeshWalls:
         return self.grid.search(positions, radii, active, margin, geometry.x, geometry.n,
                                 geometry.bary, geometry.lo, geometry.hi, geometry.slack)
 
+    # ---- travel through a mesh ------------------------------------------------------
+    def crossing(self, old: np.ndarray, new: np.ndarray, radii: np.ndarray,
+                 active: np.ndarray, ids: np.ndarray, max_overlap: float,
+                 t: float) -> tuple[int, int, float] | None:
+        """The first particle (stable-id order) whose centre crossed a triangle this step.
+
+        A plane wall sees a sphere that went through it: its overlap, measured
+        from the wall's inner side, is beyond ``max_overlap``.  A triangle has
+        no inner side: a sphere that moved more than ``2 (1 - max_overlap) r``
+        in one step can be farther than ``(1 - max_overlap) r`` from the
+        triangle before and after passing through it, and no overlap shows.
+        Those particles' paths (``old`` to ``new`` centre, the meshes at time
+        ``t``) are tested against the triangles; slower ones cannot cross
+        without an overlap beyond the limit at the end of the step.
+
+        Returns
+        -------
+        (row, triangle, travel) or None
+            Internal row of the particle, global triangle index, distance
+            travelled (m).
+        """
+        if not self.meshes or len(radii) == 0:
+            return None
+        d = new - old
+        limit = 2.0 * (1.0 - max_overlap)
+        if math.sqrt(3.0) * float(np.abs(d).max()) < limit * float(radii.min()):
+            return None  # nobody moved far enough (the usual case: one pass over d)
+        travel = np.sqrt(np.einsum("ij,ij->i", d, d))
+        fast = np.flatnonzero(active & (travel >= limit * radii))
+        if fast.size == 0:
+            return None
+        self._move_to(t)
+        g = self._cur
+        corner, lo, hi = g.x, g.lo, g.hi
+        e1, e2 = corner[:, 1] - corner[:, 0], corner[:, 2] - corner[:, 0]
+        for row in fast[np.argsort(ids[fast], kind="stable")]:
+            a, b = old[row], new[row]
+            near = np.flatnonzero(np.all((lo <= np.maximum(a, b)) & (hi >= np.minimum(a, b)),
+                                         axis=1))
+            if near.size == 0:
+                continue
+            # Moeller-Trumbore: a + s (b - a) = c0 + u e1 + v e2, 0 <= s <= 1, in the triangle.
+            seg = b - a
+            p = np.cross(seg, e2[near])
+            det = np.einsum("ij,ij->i", e1[near], p)
+            ok = np.abs(det) > 1e-300
+            inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+            q = a - corner[near, 0]
+            u = np.einsum("ij,ij->i", q, p) * inv
+            qe = np.cross(q, e1[near])
+            v = (qe @ seg) * inv
+            s = np.einsum("ij,ij->i", e2[near], qe) * inv
+            eps = 1e-9
+            hit = ok & (u >= -eps) & (v >= -eps) & (u + v <= 1.0 + eps) & (s >= 0.0) & \
+                (s <= 1.0)
+            if hit.any():
+                return int(row), int(near[np.flatnonzero(hit)[0]]), float(travel[row])
+        return None
+
+    def check_crossing(self, old: np.ndarray, new: np.ndarray, radii: np.ndarray,
+                       active: np.ndarray, ids: np.ndarray, max_overlap: float, step: int,
+                       dt: float) -> None:
+        """Raise :class:`~grainsim.SimulationError` if a centre crossed a triangle in step
+        ``step`` (see :meth:`crossing`; the meshes at ``step * dt``)."""
+        crossed = self.crossing(old, new, radii, active, ids, max_overlap, step * dt)
+        if crossed is None:
+            return
+        row, tri, travel = crossed
+        bad = int(ids[row])
+        raise SimulationError(
+            f"step {step}: particle {bad} has passed through {self.triangle_name(tri)} in "
+            f"one step (it moved {travel:.3g} m, more than 2 * (1 - max_overlap="
+            f"{max_overlap}) of its radius; time step dt={dt:g} too large?); the simulation "
+            f"keeps the state before this step", step, bad)
+
+    def triangle_name(self, tri: int) -> str:
+        """``mesh 'name' (triangle k)`` of a global triangle index."""
+        m = int(self.tri_mesh[tri])
+        return f"mesh {self.names[m]!r} (triangle {int(tri - self.tri_offset[m])})"
+
     # ---- the force pass -------------------------------------------------------------
     def add_forces(self, ev: Any) -> None:
         """Mesh forces of one evaluation (:class:`~grainsim.boundaries.Evaluation`) at its
@@ -323,16 +409,9 @@ class MeshWalls:
         return out
 
     def particles_grown(self, old: int, new: int) -> None:
-        """Particles ``old .. new - 1`` were appended (stable ids = rows): no candidates yet.
-
-        The committed candidate list keeps one CSR row per particle, which the
-        kernels read without bounds checks (the next evaluation searches again:
-        the pair list was rebuilt).
-        """
-        self.cand_start = np.concatenate([self.cand_start,
-                                          np.full(new - old, self.cand_start[-1], np.int64)])
-        self._ids_at_build = np.concatenate([self._ids_at_build,
-                                             np.arange(old, new, dtype=np.int64)])
+        """The registry grew by particles ``old .. new - 1`` (stable ids = rows): see
+        :meth:`grow`."""
+        self.grow(np.arange(old, new, dtype=np.int64))
 
     def commit(self) -> None:
         """Make the last evaluation's candidates, springs and results the current ones."""
@@ -344,6 +423,34 @@ class MeshWalls:
 
     def discard(self) -> None:
         self._pending = None
+
+    def grow(self, new_ids: np.ndarray) -> None:
+        """Particles appended at the end of the internal order (an insertion batch).
+
+        They get empty candidate rows: they were placed clear of everything, and
+        the pair list rebuilt with them makes the next evaluation search again.
+        Without these rows the committed list would be shorter than the
+        particle arrays, and the kernels reading it per particle
+        (:meth:`elastic_energy`) would read past its end.
+        """
+        k = len(new_ids)
+        if k == 0:
+            return
+        self.cand_start = np.concatenate([self.cand_start,
+                                          np.full(k, self.cand_start[-1], np.int64)])
+        self._ids_at_build = np.concatenate([self._ids_at_build,
+                                             np.asarray(new_ids, np.int64)])
+
+    def _check_sizes(self, n: int) -> None:
+        """The committed list matches ``n`` particles (the kernels do not check bounds)."""
+        c = len(self.cand_tri)
+        if len(self.cand_start) != n + 1 or len(self._ids_at_build) != n or \
+                int(self.cand_start[-1]) != c or len(self.history) != c or \
+                len(self.result) != c:
+            raise RuntimeError(f"mesh candidate list out of step with the particles: "
+                               f"{len(self.cand_start) - 1} particle rows and {c} candidates "
+                               f"for {n} particles (history {len(self.history)}, results "
+                               f"{len(self.result)})")
 
     # ---- observables ----------------------------------------------------------------
     def forces_on_meshes(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -392,8 +499,7 @@ class MeshWalls:
         (``props`` unused: each mesh has its own tables)."""
         if not self.meshes or len(self.cand_tri) == 0:
             return 0.0
-        if len(self.cand_start) != particles.n + 1:  # the kernel does not check bounds
-            raise RuntimeError("mesh candidate list out of step with the particles")
+        self._check_sizes(particles.n)
         self._move_to(t)
         g = self._cur
         p = particles

@@ -66,7 +66,11 @@ class CpuStepper:
             committed.reference_images, d["images"])
         # ---- 2. sinks -------------------------------------------------------------------
         sinks = e.sinks
-        removals = sinks.removals(a["active"], d["x"], d["active"], left) \
+        if e.meshes:  # through a triangle in one step: no overlap would show it
+            e.meshes.check_crossing(a["x"], d["x"], a["radii"], a["active"], a["ids"],
+                                    e.max_overlap, e.step_count + 1, e.dt)
+        removals = sinks.removals(a["active"], d["x"], d["active"], left,
+                                  a["frozen"] if e.any_frozen else None) \
             if (left or sinks.outlets) else None
         totals = None
         if removals is not None:

@@ -38,7 +38,7 @@ from ..physics.rolling import ROLLING_HISTORY
 from ..sinks import Sinks
 from ..sources import Sources
 from .errors import SimulationError
-from .neighbours import Neighbours, without_frozen_pairs
+from .neighbours import Neighbours, check_pair_list, without_frozen_pairs
 from .options import Options
 from .particles import Particles
 
@@ -128,7 +128,7 @@ class Engine:
             self.sinks.add(outlet)
         self.sources = Sources()
         for insertion in o.insertions:  # batches run once the state is complete
-            self.sources.attach(insertion, owner, self.densities)
+            self.sources.attach(insertion, owner, self.densities, self.box)
         self.any_frozen = bool(o.frozen.any())
         self.stepper: Any = None
         #: Whether the host's copy of the state is behind the device's (``device="cuda"``).
@@ -231,6 +231,7 @@ class Engine:
         timings = self.timings
         p = self.particles
         t0 = time.perf_counter()
+        check_pair_list(pairs, a["x"].shape[0])
         ev = Evaluation(self.model_code, a["x"], a["vh"], a["wh"], a["radii"], a["mass"],
                         a["types"], a["active"], a["ids"], pairs, t, self.dt, update,
                         a["wall_flag_in"], a["wall_in"], a["wall_flag"], a["wall_buf"],

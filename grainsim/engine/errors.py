@@ -8,7 +8,7 @@ __all__ = ["SimulationError", "WriterError"]
 
 
 class SimulationError(RuntimeError):
-    """A step produced a non-finite state or an overlap beyond ``max_overlap``.
+    """A step failed: a non-finite state, an overlap beyond ``max_overlap``, a mesh crossed.
 
     Attributes
     ----------

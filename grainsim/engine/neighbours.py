@@ -22,7 +22,7 @@ from ..contact import find_contacts
 from ..contact.layout import cell_keys_active
 from ..physics.history import PairList, build_pair_list, carry_history
 
-__all__ = ["Neighbours", "SkinRule", "without_frozen_pairs"]
+__all__ = ["Neighbours", "SkinRule", "check_pair_list", "without_frozen_pairs"]
 
 #: Slack on the half-skin test, far above rounding, far below any skin in use.
 SKIN_SLACK = 1.0 - 1e-6
@@ -69,6 +69,17 @@ def without_frozen_pairs(pairs: np.ndarray, frozen: np.ndarray,
     if not both.any():
         return arrays
     return tuple(a[~both] for a in arrays)
+
+
+def check_pair_list(pairs: PairList, n: int) -> None:
+    """The pair list's per-particle arrays cover ``n`` particles (the kernels do not check
+    bounds: a list left short by a change of N would be read past its end)."""
+    if pairs.neighbor_start.shape[0] != n + 1 or pairs.reference.shape[0] != n or \
+            pairs.history.shape[0] != len(pairs):
+        raise RuntimeError(f"pair list out of step with the particles: "
+                           f"{pairs.neighbor_start.shape[0] - 1} particle rows and "
+                           f"{pairs.history.shape[0]} springs for {n} particles and "
+                           f"{len(pairs)} pairs")
 
 
 class Neighbours:

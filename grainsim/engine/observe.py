@@ -22,6 +22,7 @@ from ..physics.contact_models import (
     pair_elastic_energy,
     pair_forces,
 )
+from .neighbours import check_pair_list
 from .observables import (
     ContactForces,
     Stress,
@@ -264,6 +265,7 @@ def energy(engine: Any) -> dict[str, float]:
     rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
     potential = -float(np.sum(m * (x @ e.gravity)))
     pl = e.pairs
+    check_pair_list(pl, p.n)
     elastic = pair_elastic_energy(e.model_code, pl.first, pl.second, pl.stable_order(p["ids"]),
                                   p["x"], p["radii"], p["types"], p["active"], e.props,
                                   pl.history, pl.shifts, e.lengths)

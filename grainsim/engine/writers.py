@@ -33,6 +33,17 @@ class WriterEntry:
     last_step: int | None = None
 
 
+def _trigger_active(entry: WriterEntry, step: int) -> bool:
+    """``entry.trigger.active(step)``, which must be a bool (or 0 or 1)."""
+    value = entry.trigger.active(step)
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)) and value in (0, 1):
+        return bool(value)
+    raise TypeError(f"trigger {entry.trigger!r} of writer {entry.writer!r}: active({step}) "
+                    f"returned {type(value).__name__} {value!r}, not a bool")
+
+
 class Writers:
     """The writers of one simulation, in the order they run."""
 
@@ -47,6 +58,10 @@ class Writers:
         if not isinstance(trigger, Trigger):
             raise ValueError(f"trigger must be a grainsim Trigger (e.g. grainsim.Periodic(100)) "
                              f"or an integer period, got {trigger!r}")
+        if type(trigger).active is Trigger.active:
+            raise ValueError(f"trigger {trigger!r} ({type(trigger).__name__}) does not define "
+                             f"active(step): a Trigger subclass must say at which steps its "
+                             f"writer runs")
         self.entries.append(WriterEntry(writer, trigger))
 
     def remove(self, writer: Callable[[Any], Any]) -> None:
@@ -65,7 +80,7 @@ class Writers:
         t0 = time.perf_counter()
         try:
             for entry in self.entries:
-                if entry.last_step == step or not (force or entry.trigger.active(step)):
+                if entry.last_step == step or not (force or _trigger_active(entry, step)):
                     continue
                 try:
                     entry.writer(sim)

@@ -3,7 +3,8 @@
 An :class:`Outlet` is an axis-aligned box; after the drift of every step,
 each active particle whose centre lies in it (``lo <= x <= hi``) leaves the
 simulation before forces are computed, exactly as a particle crossing an
-open face does.  The simulation counts the particles and mass each outlet
+open face does.  Frozen particles (``Simulation(frozen=...)``) stay put, in an
+outlet too: outlets never remove them.  The simulation counts the particles and mass each outlet
 has taken (:meth:`grainsim.Simulation.outlet_totals`, the log's
 ``outlet_<name>_*`` columns) and keeps every removed particle's final state
 (:meth:`grainsim.Simulation.removed`).
@@ -26,12 +27,16 @@ from numba import njit, prange
 
 from ..engine.naming import check_word
 from ..engine.observables import validate_region
+from ..physics.walls import FACES
 
 __all__ = ["Outlet", "Removed", "mark_inside"]
 
 
 class Outlet:
-    """A box that removes every particle whose centre enters it.
+    """A box that removes every moving particle whose centre enters it.
+
+    Frozen particles are never removed: they stay where they are, as documented
+    for ``Simulation(frozen=...)``, even inside an outlet's region.
 
     Parameters
     ----------
@@ -47,7 +52,9 @@ class Outlet:
     ------
     ValueError
         When the region is not a pair of finite 3-vectors with ``lo < hi``, or
-        the name is not a non-empty word (letters, digits, ``_``, ``-``).
+        the name is not a non-empty word (letters, digits, ``_``, ``-``) or is
+        the name of a box face (``"x-"``, ..., ``"z+"``: those name the open
+        faces in :meth:`grainsim.Simulation.removed`).
     """
 
     def __init__(self, region: Any, *, name: str | None = None) -> None:
@@ -58,6 +65,10 @@ class Outlet:
         self.lo = np.ascontiguousarray(bounds[0])
         self.hi = np.ascontiguousarray(bounds[1])
         check_word("outlet", name)
+        if name in FACES:  # Removed.where names the open face a particle crossed so
+            raise ValueError(f"outlet name {name!r} is the name of a box face, which "
+                             f"Simulation.removed().where gives for particles that left "
+                             f"through it; choose another")
         self.name = name
 
     def config(self) -> dict[str, Any]:

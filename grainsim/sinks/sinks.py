@@ -55,12 +55,15 @@ class Sinks:
         return outlet
 
     def removals(self, before: np.ndarray, positions: np.ndarray, active: np.ndarray,
-                 left: int) -> tuple[np.ndarray, np.ndarray] | None:
+                 left: int, frozen: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
         """Rows removed by this step's drift (open faces) and outlets (deactivated here).
 
         ``before`` is the activity before the step, ``active`` after the drift
-        (outlets clear it).  Returns ``(rows, codes)`` in this step's internal
-        order before any reorder, or None when nobody left.
+        (outlets clear it).  Frozen particles (``frozen``) stay put, in an
+        outlet too: outlets take moving particles only.  Returns ``(rows,
+        codes)`` in this step's internal order before any reorder, or None when
+        nobody left.
         """
         rows, codes = [], []
         if left:
@@ -69,10 +72,12 @@ class Sinks:
             codes.append(np.full(len(gone), OPEN_FACE, np.int64))
         if self.outlets:
             inside = np.empty(positions.shape[0], np.bool_)
+            movable = active & ~frozen if frozen is not None else active
             for k, outlet in enumerate(self.outlets):
-                if mark_inside(positions, active, outlet.lo, outlet.hi, inside):
+                if mark_inside(positions, movable, outlet.lo, outlet.hi, inside):
                     hit = np.flatnonzero(inside)
                     active[hit] = False
+                    movable[hit] = False
                     rows.append(hit)
                     codes.append(np.full(len(hit), k, np.int64))
         if not rows:

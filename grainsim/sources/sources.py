@@ -29,8 +29,17 @@ class Sources:
         self.insertions: list[Insertion] = []
         self.names: list[str] = []
 
-    def attach(self, insertion: Insertion, owner: Any, densities: np.ndarray) -> Insertion:
-        """Attach ``insertion`` to ``owner`` (one simulation per insertion)."""
+    def attach(self, insertion: Insertion, owner: Any, densities: np.ndarray,
+               box: Any) -> Insertion:
+        """Attach ``insertion`` to ``owner`` (one simulation per insertion) in ``box``.
+
+        Raises
+        ------
+        ValueError
+            When it is not an Insertion, its type is not a material index, its
+            name is taken, its region lies outside the box, or it is attached
+            to another simulation.
+        """
         if not isinstance(insertion, Insertion):
             raise ValueError(f"not a grainsim.Insertion: {insertion!r}")
         if insertion.type >= len(densities):
@@ -41,6 +50,11 @@ class Sources:
             raise ValueError(f"{insertion!r} is attached to another simulation; make one "
                              f"Insertion per simulation")
         name = unique_name("insertion", insertion.name, self.names)
+        # Batches place centres in the region clipped to the box: none outside it.
+        if np.any(np.minimum(insertion.hi, box.hi) <= np.maximum(insertion.lo, box.lo)):
+            raise ValueError(f"insertion {name!r}: its region lo={insertion.lo.tolist()} "
+                             f"hi={insertion.hi.tolist()} lies outside the box "
+                             f"lo={box.lo.tolist()} hi={box.hi.tolist()}")
         insertion._owner = weakref.ref(owner)
         insertion.density = float(densities[insertion.type])
         self.insertions.append(insertion)
