@@ -26,6 +26,8 @@ __version__ = "0.1.0"
 
 __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid",
            "OverlapGrid", "build_grid", "find_contacts", "__version__"]
+import sys as _sys
+
 from . import scenes
 from .boundaries import mesh
 from .boundaries.mesh import Mesh
@@ -40,6 +42,10 @@ from .sources.insertion import Insertion
 __all__ += ["ContactForces", "GrainsimWarning", "Insertion", "Material", "Mesh", "Outlet",
             "Periodic", "PeriodicTime", "Removed", "Simulation", "SimulationError", "Stress",
             "Trigger", "WallForces", "WriterError", "mesh", "scenes"]
+# ``grainsim.mesh`` (Mesh and the generated shapes) is the public name of
+# grainsim.boundaries.mesh: ``import grainsim.mesh`` and ``from grainsim.mesh import
+# cylinder`` work as ``grainsim.mesh.cylinder`` does.
+_sys.modules[__name__ + ".mesh"] = mesh
 from .io import CheckpointWriter, LogWriter, VTKWriter, load_checkpoint, load_scene, save_checkpoint
 
 __all__ += ["CheckpointWriter", "LogWriter", "VTKWriter", "load_checkpoint", "load_scene",

@@ -23,10 +23,8 @@ def falling_pair():
 def test_periodic_trigger():
     trigger = Periodic(5)
     assert [s for s in range(21) if trigger.active(s)] == [0, 5, 10, 15, 20]
-    assert trigger.next_after(0) == 5 and trigger.next_after(7) == 10
     shifted = Periodic(4, phase=3)
-    assert [s for s in range(16) if shifted(s)] == [3, 7, 11, 15]
-    assert shifted.next_after(0) == 3
+    assert [s for s in range(16) if shifted.active(s)] == [3, 7, 11, 15]
     timed = PeriodicTime(1e-3, dt=3e-4)
     assert timed.every == 3
     for bad in (0, -2, 1.5, True, "3"):

@@ -43,7 +43,7 @@ def state(engine: Any) -> dict[str, np.ndarray]:
 def particle_constants(engine: Any, perm: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Per-particle constants the device reads (permuted by ``perm`` if given)."""
     p = engine.particles
-    extra = {"pair_mass": engine.pair_masses(p["mass"], p["inv_mass"])}
+    extra = {"pair_mass": engine.pair_masses(p["mass"], p["frozen"])}
     return p.device_arrays(perm, extra)
 
 

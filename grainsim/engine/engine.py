@@ -34,6 +34,7 @@ from ..boundaries import BoxWalls, Evaluation, MeshWalls
 from ..contact import find_contacts
 from ..physics.contact_models import MODELS, pair_forces
 from ..physics.integrator import gather_kick
+from ..physics.materials import sphere_inertia, sphere_mass
 from ..physics.rolling import ROLLING_HISTORY
 from ..sinks import Sinks
 from ..sources import Sources
@@ -75,9 +76,6 @@ class Engine:
         self.densities = o.densities
         #: History per contact: tangential spring, then the rolling model's components.
         self.width = 3 + ROLLING_HISTORY[o.rolling]
-        self.periodic = self.box.periodic_flags
-        self.lengths = self.box.lengths
-        self.open_faces = self.box.open_faces
         self.timings: dict[str, float] = {phase: 0.0 for phase in PHASES}
         self.time = 0.0
         self.step_count = 0
@@ -87,7 +85,7 @@ class Engine:
         n = o.x.shape[0]
         p = self.particles = Particles(n)
         inv_mass = np.where(o.frozen, 0.0, 1.0 / o.mass)
-        inv_inertia = np.where(o.frozen, 0.0, 1.0 / (0.4 * o.mass * o.radii * o.radii))
+        inv_inertia = np.where(o.frozen, 0.0, 1.0 / sphere_inertia(o.mass, o.radii))
         p.register("ids", (), np.int64, fill=None, values=np.arange(n), device=True)
         p.register("radii", (), fill=None, values=o.radii, device=True)
         p.register("mass", (), fill=None, values=o.mass, device=True)
@@ -129,7 +127,6 @@ class Engine:
         self.sources = Sources()
         for insertion in o.insertions:  # batches run once the state is complete
             self.sources.attach(insertion, owner, self.densities, self.box)
-        self.any_frozen = bool(o.frozen.any())
         self.stepper: Any = None
         #: Whether the host's copy of the state is behind the device's (``device="cuda"``).
         self.host_stale = False
@@ -158,6 +155,21 @@ class Engine:
 
     # ---- convenience -------------------------------------------------------------------
     @property
+    def periodic(self) -> np.ndarray:
+        """Whether each axis is periodic, (3,) bool (the box's)."""
+        return self.box.periodic_flags
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Box lengths along periodic axes, 0 elsewhere, (3,) (the box's)."""
+        return self.box.lengths
+
+    @property
+    def open_faces(self) -> np.ndarray:
+        """Open faces, (3, 2) bool (the box's)."""
+        return self.box.open_faces
+
+    @property
     def n(self) -> int:
         return self.particles.n
 
@@ -175,12 +187,17 @@ class Engine:
             self._observed[name] = compute()
         return self._observed[name]
 
-    def pair_masses(self, masses: np.ndarray, inv_mass: np.ndarray) -> np.ndarray:
+    @property
+    def any_frozen(self) -> bool:
+        """Whether some particle is frozen (the registry's ``frozen``: the one record)."""
+        return bool(self.particles["frozen"].any())
+
+    def pair_masses(self, masses: np.ndarray, frozen: np.ndarray) -> np.ndarray:
         """Masses as the pair kernel sees them: infinite for frozen particles (``m*`` of a
         contact with one is the other's mass, as LAMMPS' and LIGGGHTS' ``fix freeze``)."""
-        if not self.any_frozen:
+        if not frozen.any():
             return masses
-        return np.where(inv_mass == 0.0, np.inf, masses)
+        return np.where(frozen, np.inf, masses)
 
     # ---- placement ---------------------------------------------------------------------
     def check_placement(self, among: np.ndarray | None = None) -> None:
@@ -246,7 +263,7 @@ class Engine:
         t1 = time.perf_counter()
         result, order = pairs.force_scratch(a["radii"])
         pair_forces(self.model_code, order, pairs.first, pairs.second, a["x"], a["vh"],
-                    a["wh"], a["radii"], self.pair_masses(a["mass"], a["inv_mass"]),
+                    a["wh"], a["radii"], self.pair_masses(a["mass"], a["frozen"]),
                     a["types"], a["active"], self.props, self.dt, update,
                     pairs.history, history_out, result, pairs.shifts, self.lengths,
                     self.rolling)
@@ -331,8 +348,6 @@ class Engine:
         Every registered array grows (amortised, :meth:`Particles.grow`); the
         pair list is rebuilt over all particles, springs carried.
         """
-        from ..physics.materials import sphere_mass
-
         p = self.particles
         n0 = p.n
         new = p.grow(n0 + len(r))
@@ -342,7 +357,7 @@ class Engine:
         a["radii"][new] = r
         a["mass"][new] = mass
         a["inv_mass"][new] = 1.0 / mass
-        a["inv_inertia"][new] = 1.0 / (0.4 * mass * r * r)
+        a["inv_inertia"][new] = 1.0 / sphere_inertia(mass, r)
         a["types"][new] = type_index
         a["x"][new] = x
         a["v"][new] = v

@@ -22,6 +22,7 @@ from ..physics.contact_models import (
     pair_elastic_energy,
     pair_forces,
 )
+from ..physics.materials import sphere_inertia
 from .neighbours import check_pair_list
 from .observables import (
     ContactForces,
@@ -80,7 +81,7 @@ def _read_only_pair_forces(engine: Any) -> tuple[np.ndarray, np.ndarray]:
     # Visited and read in stable-id order (any order gives the same rows).
     order = pl.stable_order(p["ids"])
     pair_forces(e.model_code, order, pl.first, pl.second, p["x"], p["v"], p["w"],
-                p["radii"], e.pair_masses(p["mass"], p["inv_mass"]), p["types"],
+                p["radii"], e.pair_masses(p["mass"], p["frozen"]), p["types"],
                 p["active"], e.props, e.dt, False, pl.history, np.empty((m, e.width)),
                 result, pl.shifts, e.lengths, e.rolling)
     return order, result
@@ -260,7 +261,7 @@ def energy(engine: Any) -> dict[str, float]:
     w = p["w"][order][act]
     # Unwrapped, so that the potential of tilted gravity is continuous across faces.
     x = unwrapped(e)[order][act]
-    inertia = 0.4 * m * p["radii"][order][act] ** 2
+    inertia = sphere_inertia(m, p["radii"][order][act])
     kinetic = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
     rotational = 0.5 * float(np.sum(inertia * np.einsum("ij,ij->i", w, w)))
     potential = -float(np.sum(m * (x @ e.gravity)))

@@ -19,8 +19,6 @@ Examples
 >>> trigger = Periodic(100, phase=50)
 >>> [step for step in range(0, 400) if trigger.active(step)]
 [50, 150, 250, 350]
->>> trigger.next_after(150)
-250
 """
 
 from __future__ import annotations
@@ -41,17 +39,6 @@ class Trigger:
     def active(self, step: int) -> bool:
         """Whether the writer runs after the step that brought the count to ``step``."""
         raise NotImplementedError
-
-    def next_after(self, step: int) -> int | None:
-        """The first step count after ``step`` at which this trigger is active.
-
-        None when unknown (a condition on the state) or never.  Used by loops
-        that want to stop exactly there; the default says "unknown".
-        """
-        return None
-
-    def __call__(self, step: int) -> bool:
-        return self.active(step)
 
 
 def _whole(name: str, value: Any, minimum: int) -> int:
@@ -79,11 +66,6 @@ class Periodic(Trigger):
 
     def active(self, step: int) -> bool:
         return step >= self.phase and (step - self.phase) % self.every == 0
-
-    def next_after(self, step: int) -> int:
-        if step < self.phase:
-            return self.phase
-        return self.phase + ((step - self.phase) // self.every + 1) * self.every
 
     def __repr__(self) -> str:
         return f"Periodic(every={self.every}, phase={self.phase})"

@@ -113,6 +113,14 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _lock_owner(text: str) -> tuple[int, str] | None:
+    """``(pid, host)`` of a lock file's text ``"pid host"``; None if it is not that."""
+    words = text.split()
+    if len(words) >= 2 and words[0].isdigit():
+        return int(words[0]), words[1]
+    return None
+
+
 class FolderLock:
     """An exclusive lock on a folder: ``<folder>/.grainsim.lock``, holding ``pid host``.
 
@@ -139,12 +147,13 @@ class FolderLock:
 
     def _holder(self) -> str:
         try:
-            text = self.path.read_text(encoding="utf-8", errors="replace").split()
+            owner = _lock_owner(self.path.read_text(encoding="utf-8", errors="replace"))
         except OSError:
             return "another process"
-        if len(text) >= 2 and text[0].isdigit():
-            where = "" if text[1] == socket.gethostname() else f" on host {text[1]}"
-            return f"grainsim process {text[0]}{where}"
+        if owner is not None:
+            pid, host = owner
+            where = "" if host == socket.gethostname() else f" on host {host}"
+            return f"grainsim process {pid}{where}"
         return "another process"
 
     def _refuse(self, checked_by_pid: bool = False) -> OutputFolderError:
@@ -157,13 +166,13 @@ class FolderLock:
     def _fallback_locked_by_other(self, fd: int) -> bool:
         """Without flock: whether the pid recorded in the file is alive on this host."""
         os.lseek(fd, 0, os.SEEK_SET)
-        text = os.read(fd, 256).decode("utf-8", "replace").split()
-        if len(text) >= 2 and text[0].isdigit():
-            pid = int(text[0])
-            if text[1] != socket.gethostname():
-                return True  # cannot tell whether it lives: refuse
-            return pid != os.getpid() and _pid_alive(pid)
-        return False
+        owner = _lock_owner(os.read(fd, 256).decode("utf-8", "replace"))
+        if owner is None:
+            return False
+        pid, host = owner
+        if host != socket.gethostname():
+            return True  # cannot tell whether it lives: refuse
+        return pid != os.getpid() and _pid_alive(pid)
 
     def acquire(self) -> FolderLock:
         """Take the lock, or raise :class:`OutputFolderError` naming its holder.

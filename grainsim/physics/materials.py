@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Material", "PairTables", "pair_tables", "beta_from_restitution", "solid_volume",
-           "sphere_mass"]
+           "sphere_inertia", "sphere_mass"]
 
 
 def _real(name: str, value: object) -> float:
@@ -291,6 +291,12 @@ def solid_volume(radii) -> float:
         Radii (m).
     """
     return float((4.0 / 3.0) * np.pi * np.sum(radii ** 3))
+
+
+def sphere_inertia(mass, radii):
+    """Moment of inertia of solid spheres (kg m^2): ``2/5 m r^2``, the one formula the
+    engine uses (computed as ``0.4 * m * r * r``)."""
+    return 0.4 * mass * radii * radii
 
 
 def sphere_mass(radii, density):

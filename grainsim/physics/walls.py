@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
@@ -48,7 +49,10 @@ class Box:
     Parameters
     ----------
     lo, hi : (3,) float64
-        Lower and upper corners (m), ``lo < hi`` on every axis.
+        Lower and upper corners (m), ``lo < hi`` on every axis.  The derived
+        arrays (:attr:`periodic_flags`, :attr:`lengths`, :attr:`wall_axis`,
+        :attr:`wall_upper`, :attr:`open_faces`) are computed once; treat them
+        as read-only.
     walls : tuple of str
         Faces that are walls, a subset of :data:`FACES`; the others are open
         (except those of periodic axes).
@@ -102,27 +106,27 @@ class Box:
         ordered = tuple(f for f in FACES if f in walls)
         return cls(lo, hi, ordered, tuple(a for a, p in zip(AXES, flags) if p))
 
-    @property
+    @cached_property
     def periodic_flags(self) -> np.ndarray:
         """Whether each axis is periodic, shape (3,) bool."""
         return np.array([a in self.periodic for a in AXES], np.bool_)
 
-    @property
+    @cached_property
     def lengths(self) -> np.ndarray:
         """Box length ``hi - lo`` along periodic axes, 0 along the others, shape (3,)."""
         return box_lengths(self.lo, self.hi, self.periodic_flags)
 
-    @property
+    @cached_property
     def wall_axis(self) -> np.ndarray:
         """Axis (0, 1, 2) of each wall, shape (W,) int64, in :data:`FACES` order."""
         return np.array([FACES.index(w) // 2 for w in self.walls], dtype=np.int64)
 
-    @property
+    @cached_property
     def wall_upper(self) -> np.ndarray:
         """Whether each wall is the upper face of its axis, shape (W,) bool."""
         return np.array([FACES.index(w) % 2 == 1 for w in self.walls], dtype=np.bool_)
 
-    @property
+    @cached_property
     def open_faces(self) -> np.ndarray:
         """Open faces as a (3, 2) bool array: ``[axis, side]``, side 0 lower, 1 upper.
 
