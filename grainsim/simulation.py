@@ -313,19 +313,7 @@ class Simulation:
         ValueError
             As :meth:`load_state_dict` and the constructor, before anything is built.
         """
-        if not isinstance(state, Mapping):
-            raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
-                             f"{type(state).__name__}")
-        for key in ("positions", "radii", "types", "frozen", "dt", "skin"):
-            if key not in state:
-                raise ValueError(f"state lacks the key {key!r}")
-        options = dict(config)
-        options.setdefault("dt", state_io.state_float(state, "dt"))
-        options.setdefault("skin", state_io.state_float(state, "skin"))
-        for name in ("positions", "radii", "velocities", "angular_velocities", "types", "frozen"):
-            if name in options:
-                raise ValueError(f"{name} comes from the state; do not pass it in config")
-        options.update(types=state["types"], frozen=state["frozen"])
+        options = state_io.options_of(state, config)
         sim = cls.__new__(cls)
         sim._open(state["positions"], state["radii"], options, state)
         return sim

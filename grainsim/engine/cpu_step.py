@@ -24,15 +24,23 @@ and then the writers (:meth:`grainsim.Simulation.run`).
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Protocol
 
 from ..physics.history import apply_wraps
 from ..physics.integrator import kick_drift
 
-__all__ = ["CpuStepper"]
+__all__ = ["CpuStepper", "Stepper"]
 
 #: State arrays a step writes (spare buffers in, committed by swapping).
 STEP_STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
+
+
+class Stepper(Protocol):
+    """What advances an engine: the CPU stepper, or a device stepper
+    (:class:`grainsim.gpu.step.DeviceStep`, which also has ``download()``)."""
+
+    def step(self) -> None:
+        """One time step; raises SimulationError on a bad one, keeping the state before."""
 
 
 class CpuStepper:

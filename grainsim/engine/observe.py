@@ -41,11 +41,7 @@ __all__ = ["contacts", "contact_forces", "energy", "frozen_force", "mesh_forces"
 def unwrapped(engine: Any) -> np.ndarray:
     """Centres with the periodic wraps undone, ``x + images * L``, internal order."""
     p = engine.particles
-    x, images = p["x"], p["images"]
-    out = x.copy()
-    for a in np.flatnonzero(engine.periodic):
-        out[:, a] = x[:, a] + images[:, a] * engine.lengths[a]
-    return out
+    return engine.box.unwrapped(p["x"], p["images"])
 
 
 def _touching_pairs(engine: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -125,6 +125,32 @@ def state_float(state: Mapping[str, Any], key: str) -> float:
     return value
 
 
+def options_of(state: Mapping[str, Any], config: Mapping[str, Any]) -> dict[str, Any]:
+    """The options of a simulation rebuilt from ``state`` with ``config``: ``types`` and
+    ``frozen`` from the state, ``dt`` and ``skin`` too unless ``config`` gives them.
+
+    Raises
+    ------
+    ValueError
+        When ``state`` is not a mapping or lacks a key, or ``config`` passes what
+        comes from the state.
+    """
+    if not isinstance(state, Mapping):
+        raise ValueError(f"state must be a dict from Simulation.state_dict(), got "
+                         f"{type(state).__name__}")
+    for key in ("positions", "radii", "types", "frozen", "dt", "skin"):
+        if key not in state:
+            raise ValueError(f"state lacks the key {key!r}")
+    options = dict(config)
+    options.setdefault("dt", state_float(state, "dt"))
+    options.setdefault("skin", state_float(state, "skin"))
+    for name in ("positions", "radii", "velocities", "angular_velocities", "types", "frozen"):
+        if name in options:
+            raise ValueError(f"{name} comes from the state; do not pass it in config")
+    options.update(types=state["types"], frozen=state["frozen"])
+    return options
+
+
 def make_state(engine: Any) -> dict[str, Any]:
     """The state dict of ``engine`` (see :meth:`grainsim.Simulation.state_dict`)."""
     e = engine

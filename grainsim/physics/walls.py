@@ -116,6 +116,18 @@ class Box:
         """Box length ``hi - lo`` along periodic axes, 0 along the others, shape (3,)."""
         return box_lengths(self.lo, self.hi, self.periodic_flags)
 
+    def unwrapped(self, positions: np.ndarray, images: np.ndarray) -> np.ndarray:
+        """Positions with the periodic wraps undone, ``x + images * L`` along periodic
+        axes (a copy), shape (N, 3).
+
+        The domain's one rule for unwrapping (the wrap itself is the drift's,
+        :func:`grainsim.physics.integrator.kick_drift`, which counts the images).
+        """
+        out = positions.copy()
+        for a in np.flatnonzero(self.periodic_flags):
+            out[:, a] = positions[:, a] + images[:, a] * self.lengths[a]
+        return out
+
     @cached_property
     def wall_axis(self) -> np.ndarray:
         """Axis (0, 1, 2) of each wall, shape (W,) int64, in :data:`FACES` order."""
