@@ -2,6 +2,7 @@
 
     python benchmarks/meshes.py [--n 20000] [--segments 200] [--rings 12] [--settle 2000]
                                 [--steps 2000] [--threads 1] [--no-liggghts] [--quick]
+    python benchmarks/meshes.py --build [1000 4000 10000 25000]
 
 Issue 14's benchmark.  A closed cylinder (``grainsim.mesh.cylinder``, radius
 50 mm, length 60 mm, axis y; ``segments x rings`` facets around and along,
@@ -18,6 +19,13 @@ writes), same particles, one MPI rank: its "Loop time" and the share of its
 ``Modify`` row (where ``fix wall/gran`` mesh contacts, ``fix move/mesh`` and
 integration run) and ``Pair`` row in its timing breakdown.  Machines here are
 shared and noisy: compare within one run.  Not part of the test suite.
+
+``--build``: issue 23's measurement instead, the time to build a closed
+cylinder (``cylinder(0.05, 0.06, segments=n)``: ``4 n`` triangles, each cap a
+fan of ``n`` about one hub vertex) and its edge and corner flags
+(``feature_flags``, which the simulation computes once per mesh), for each
+``n`` given.  The flags were quadratic in the hub's valence before (4,000
+segments: 76 s); now linear.
 """
 
 from __future__ import annotations
@@ -131,8 +139,25 @@ run {steps}
     return loop, shares
 
 
+def report_build(segments: list[int]) -> None:
+    """Build time of a fan-capped cylinder and of its feature flags, per segment count."""
+    from grainsim.physics.triangles import feature_flags
+
+    print(f"{'segments':>9} {'triangles':>10} {'mesh (s)':>9} {'flags (s)':>10}")
+    for n in segments:
+        t0 = time.perf_counter()
+        mesh = cylinder(0.05, 0.06, segments=n)
+        t1 = time.perf_counter()
+        feature_flags(mesh.vertices, mesh.triangles)
+        t2 = time.perf_counter()
+        print(f"{n:9d} {len(mesh.triangles):10d} {t1 - t0:9.2f} {t2 - t1:10.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--build", type=int, nargs="*", metavar="SEGMENTS",
+                        help="time building closed cylinders and their feature flags "
+                             "(default 1000 4000 10000 25000) instead of the drum run")
     parser.add_argument("--n", type=int, default=20000)
     parser.add_argument("--segments", type=int, default=200)
     parser.add_argument("--rings", type=int, default=12)
@@ -143,6 +168,9 @@ def main() -> None:
     parser.add_argument("--only-liggghts", action="store_true")
     parser.add_argument("--quick", action="store_true", help="2,000 spheres, 200 + 200 steps")
     a = parser.parse_args()
+    if a.build is not None:
+        report_build(a.build or [1000, 4000, 10000, 25000])
+        return
     if a.quick:
         a.n, a.settle, a.steps = 2000, 200, 200
     drum = cylinder(DRUM_R, DRUM_L, segments=a.segments, rings=a.rings, axis=(0, 1, 0),

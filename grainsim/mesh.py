@@ -3,13 +3,16 @@
 A :class:`Mesh` is a rigid surface of triangles (hoppers, chutes, drums) that
 particles collide with (physics in :mod:`grainsim.physics.triangles`).  It is
 built from arrays, read from any surface file :mod:`meshio` reads (STL ASCII
-and binary, OBJ, PLY, VTK, ...) with :meth:`Mesh.from_file`, or generated
-(:func:`cylinder`, :func:`funnel`, :func:`plate_with_hole`).
+and binary, OBJ, PLY, VTK, ...) with :meth:`Mesh.from_file` (polygons split
+into triangles by a fan from their first vertex), written in the format a
+suffix names with :meth:`Mesh.to_file`, or generated (:func:`cylinder`,
+:func:`funnel`, :func:`plate_with_hole`).
 
 Validation (``ValueError`` naming the triangle or vertex): an empty mesh,
-non-finite vertices, indices out of range, and degenerate triangles (a
+non-finite vertices, indices out of range, degenerate triangles (a
 repeated vertex, or area below ``1e-12`` times the squared longest edge: a
-needle or a collinear triple).
+needle or a collinear triple), and coordinates spanning more than
+:data:`MAX_EXTENT` (the geometry's fourth powers of lengths would overflow).
 
 Duplicate vertices are merged so that neighbouring triangles share edges
 (STL stores every triangle's corners separately): vertices whose coordinates
@@ -49,6 +52,9 @@ __all__ = ["Mesh", "Motion", "cylinder", "funnel", "plate_with_hole"]
 MERGE_TOLERANCE = 1e-9
 #: A triangle is degenerate when twice its area is at most this times its longest edge squared.
 DEGENERATE = 1e-12
+#: Largest bounding-box diagonal (m) of a mesh: the triangle geometry forms lengths to the
+#: fourth power (the barycentric determinant), which must stay finite in float64.
+MAX_EXTENT = 1e76
 
 
 @dataclass(frozen=True)
@@ -121,7 +127,11 @@ def merge_vertices(vertices: np.ndarray, triangles: np.ndarray, tolerance: float
     pts = uniq[order]
     target = np.arange(pts.shape[0])
     if tolerance > 0.0 and pts.shape[0] > 1:
-        keys = np.floor(pts / tolerance).astype(np.int64)
+        # Cells of size ``tolerance``; where the coordinates are so large (or the tolerance
+        # so small) that the cell numbers would not fit an int64, larger cells (any size
+        # >= tolerance finds the same pairs).
+        cell = max(tolerance, float(np.max(np.abs(pts))) * 2.0 ** -50)
+        keys = np.floor(pts / cell).astype(np.int64)
         cells: dict[tuple[int, int, int], list[int]] = {}
         for k in range(pts.shape[0]):
             kx, ky, kz = (int(c) for c in keys[k])
@@ -166,7 +176,8 @@ class Mesh:
     ------
     ValueError
         Empty mesh, non-finite vertex, out-of-range index, degenerate
-        triangle (naming it), bad material or name.
+        triangle (naming it), coordinates too large (spanning more than
+        :data:`MAX_EXTENT`), bad ``merge_tolerance``, material or name.
     """
 
     def __init__(self, vertices: Any, triangles: Any, *, material: Material | None = None,
@@ -208,7 +219,16 @@ class Mesh:
             raise ValueError(f"mesh name must be an identifier (letters, digits, _), got "
                              f"{name!r}")
         used = v[np.unique(t)]
-        diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+        with np.errstate(over="ignore", invalid="ignore"):
+            diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
+        if not diagonal <= MAX_EXTENT:
+            raise ValueError(
+                f"{label}: coordinates too large for float64 geometry: the vertices span "
+                f"{float(np.max(used.max(axis=0) - used.min(axis=0))):.3g} m (largest "
+                f"|coordinate| {float(np.max(np.abs(used))):.3g} m) and the triangle "
+                f"geometry needs lengths to the fourth power, which overflow above "
+                f"{MAX_EXTENT:.3g} m; give the coordinates in metres (scale=1e-3 for a file "
+                f"in mm)")
         if merge_tolerance is None:
             merge_tolerance = MERGE_TOLERANCE * diagonal
         merge_tolerance = float(merge_tolerance)
@@ -251,6 +271,14 @@ class Mesh:
                   ) -> Mesh:
         """Read a surface mesh with :mod:`meshio` (STL ASCII/binary, OBJ, PLY, VTK, ...).
 
+        The surface is the file's 2-D cells: triangles as they are, quads and
+        other polygons split into triangles by a fan from each polygon's first
+        vertex, ``(p0, p1, p2), (p0, p2, p3), ...`` (exact for a convex polygon;
+        a non-convex one is refused).  Points, lines and volume cells (the
+        vertex, line and tetra cells a Gmsh file holds besides its surface)
+        are not walls and are skipped; higher-order surface cells
+        (``triangle6``, ``quad8``, ...) are refused.
+
         Parameters
         ----------
         path : str or Path
@@ -262,38 +290,65 @@ class Mesh:
         Raises
         ------
         ValueError
-            Naming the file: unreadable, no triangles, or bad geometry.
+            Naming the file: missing, a directory, unreadable (with meshio's
+            reason), a truncated binary STL, no surface cells, a cell type it
+            cannot use, a non-convex polygon, or bad geometry.
         """
-        import meshio
-
         path = Path(path)
         scale = float(scale)
         if not (math.isfinite(scale) and scale > 0.0):
             raise ValueError(f"scale must be positive and finite, got {scale!r}")
+        where = f"mesh file {str(path)!r}"
+        if path.is_dir():
+            raise ValueError(f"{where} is a directory, not a mesh file")
+        if not path.exists():
+            raise ValueError(f"{where} does not exist")
         if not path.is_file():
-            raise ValueError(f"mesh file {str(path)!r} does not exist")
+            raise ValueError(f"{where} is not a regular file")
+        data = _read_meshio(path, where)
         try:
-            data = meshio.read(path)
-        except Exception as error:  # meshio raises many types for a bad file
-            raise ValueError(f"mesh file {str(path)!r} could not be read: {error}") from None
-        blocks = [c.data for c in data.cells if c.type == "triangle"]
-        if not blocks:
-            raise ValueError(f"mesh file {str(path)!r} holds no triangles")
-        try:
-            return cls(np.asarray(data.points, dtype=np.float64)[:, :3] * scale,
-                       np.concatenate(blocks), material=material,
-                       name=name if name is not None else _name_of(path),
+            triangles = _surface_triangles(data, where)
+            return cls(np.asarray(data.points, dtype=np.float64)[:, :3] * scale, triangles,
+                       material=material, name=name if name is not None else _name_of(path),
                        merge_tolerance=merge_tolerance)
         except ValueError as error:
-            raise ValueError(f"mesh file {str(path)!r}: {error}") from None
+            text = str(error)
+            raise ValueError(text if text.startswith(where) else f"{where}: {text}") from None
 
     def to_file(self, path: str | Path, *, binary: bool = True, t: float = 0.0) -> Path:
-        """Write the mesh (its position at time ``t``) as an STL file; returns the path."""
+        """Write the mesh (its position at time ``t``) in the format its suffix names.
+
+        Parameters
+        ----------
+        path : str or Path
+            ``.stl``, ``.ply``, ``.vtu``, ``.vtk`` (binary or ASCII), ``.obj`` or
+            ``.off`` (ASCII only: ``binary`` does not apply), written by
+            :mod:`meshio`; :meth:`from_file` reads each back.
+        binary : bool
+            Binary or ASCII, for the formats that have both.
+        t : float
+            Time (s) of the position written, for a moving mesh.
+
+        Returns
+        -------
+        Path
+
+        Raises
+        ------
+        ValueError
+            Another suffix (or none), before anything is written.
+        """
         import meshio
 
         path = Path(path)
+        fmt = WRITE_FORMATS.get(path.suffix.lower())
+        if fmt is None:
+            raise ValueError(f"cannot write mesh file {str(path)!r}: the suffix "
+                             f"{path.suffix!r} names no format Mesh.to_file writes; give "
+                             f"one of {', '.join(WRITE_FORMATS)}")
         mesh = meshio.Mesh(self.vertices_at(t), [("triangle", self.triangles)])
-        meshio.write(path, mesh, file_format="stl", binary=binary)
+        options = {"binary": bool(binary)} if fmt in ("stl", "ply", "vtk", "vtu") else {}
+        meshio.write(path, mesh, file_format=fmt, **options)
         return path
 
     # ---- motion -------------------------------------------------------------------------
@@ -403,6 +458,168 @@ class Mesh:
                 f"vertices={len(self.vertices)}{moving})")
 
 
+#: File suffixes :meth:`Mesh.to_file` writes and their meshio formats.
+WRITE_FORMATS = {".stl": "stl", ".ply": "ply", ".vtu": "vtu", ".vtk": "vtk", ".obj": "obj",
+                 ".off": "off"}
+
+
+def _check_stl(path: Path, where: str) -> None:
+    """Refuse a binary STL whose size disagrees with its triangle count (truncated).
+
+    meshio takes a file whose size is not ``84 + 50 n`` (``n``: the count in
+    bytes 80-84) for ASCII; a binary file cut short then fails as text.  Text
+    here: no NUL byte and nothing above 127 in the first 4 KiB.
+    """
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    if b"\0" not in head and max(head, default=0) < 128:
+        return  # ASCII STL: meshio's text reader says what is wrong with it
+    if size < 84:
+        raise ValueError(f"{where} is not an ASCII STL and is too short ({size} bytes) for a "
+                         f"binary STL (an 80-byte header and a 4-byte triangle count)")
+    count = int.from_bytes(head[80:84], "little")
+    expected = 84 + 50 * count
+    if size != expected:
+        raise ValueError(f"{where} is a truncated or corrupt binary STL: its header gives "
+                         f"{count} triangles, 84 + 50 x {count} = {expected} bytes, but the "
+                         f"file has {size} bytes")
+
+
+def _check_off(path: Path, where: str) -> None:
+    """meshio (5.3) loops for ever on an OFF file that ends after its ``OFF`` line."""
+    with open(path, "rb") as f:
+        lines = f.read().decode("utf-8", "replace").splitlines()
+    if lines and lines[0].strip() == "OFF" and not any(
+            line.strip() and not line.strip().startswith("#") for line in lines[1:]):
+        raise ValueError(f"{where} could not be read: it ends after its OFF header (no "
+                         f"vertex and face counts)")
+
+
+def _read_meshio(path: Path, where: str) -> Any:
+    """``meshio.read(path)``, every failure a ``ValueError`` naming the file and the reason.
+
+    meshio prints a reader's ``ReadError`` and its own "Couldn't read file" line,
+    then calls ``sys.exit(1)``; other readers raise whatever the bad bytes
+    caused.  Its output is captured (the reason goes into the error; on success
+    it is passed on unchanged), as are Python warnings (re-issued on success).
+    The overflow ``RuntimeWarning`` of meshio's STL reader (it multiplies the
+    would-be binary triangle count of every ASCII file in uint32) is not
+    raised: NumPy's overflow reports are off for STL reads.  Capturing swaps
+    ``sys.stdout`` and ``sys.stderr`` for the read: not for threads printing
+    meanwhile.
+    """
+    import contextlib
+    import io
+    import sys
+    import warnings
+
+    import meshio
+
+    suffix = path.suffix.lower()
+    if suffix == ".stl":
+        _check_stl(path, where)
+    elif suffix == ".off":
+        _check_off(path, where)
+    captured = io.StringIO()
+    errstate = np.errstate(over="ignore") if suffix == ".stl" else contextlib.nullcontext()
+    failure: str | None = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured), \
+                    errstate:
+                data = meshio.read(path)
+        except (Exception, SystemExit) as error:  # noqa: BLE001 - meshio raises anything
+            said = [line.strip() for line in captured.getvalue().splitlines()
+                    if line.strip() and not line.strip().startswith("Error: Couldn't read")]
+            if not isinstance(error, SystemExit) and str(error):
+                said.append(str(error))
+            elif not isinstance(error, SystemExit):
+                said.append(type(error).__name__)
+            formats = meshio.extension_to_filetypes.get(suffix, [])
+            failure = "; ".join(said) or (f"meshio found no valid {' or '.join(formats)} data"
+                                          if formats else "meshio gave no reason")
+    if failure is not None:
+        raise ValueError(f"{where} could not be read: {failure}")
+    if captured.getvalue():
+        sys.stderr.write(captured.getvalue())
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    return data
+
+
+#: meshio cell types that are not surfaces (points, curves, volumes): skipped on reading.
+_NOT_SURFACES = ("vertex", "line", "tetra", "hexahedron", "wedge", "pyramid", "polyhedron")
+
+
+def _surface_triangles(data: Any, where: str) -> np.ndarray:
+    """The (T, 3) triangles of a meshio mesh: triangles, and polygons split by a fan."""
+    points = np.asarray(data.points, dtype=np.float64)[:, :3]
+    blocks: list[np.ndarray] = []
+    refused: list[str] = []
+    skipped: list[str] = []
+    for block in data.cells:
+        kind = block.type
+        if kind == "triangle":
+            blocks.append(np.asarray(block.data).reshape(-1, 3))
+        elif kind in ("quad", "polygon"):
+            cells = block.data
+            if isinstance(cells, np.ndarray) and cells.ndim == 2:
+                groups = [np.asarray(cells)]
+            else:  # ragged: one array per cell
+                groups = [np.asarray(c).reshape(1, -1) for c in cells]
+            for g in groups:
+                blocks.append(_fan(points, g, kind, where))
+        elif kind.startswith(_NOT_SURFACES):
+            skipped.append(kind)
+        else:
+            refused.append(f"{kind} ({len(block.data)})")
+    if refused:
+        raise ValueError(f"{where} holds cells that are not flat triangles or polygons: "
+                         f"{', '.join(refused)}; grainsim reads triangle, quad and polygon "
+                         f"cells (give the surface as those)")
+    if not blocks:
+        kinds = sorted(set(skipped))
+        raise ValueError(f"{where} holds no triangles" + (
+            f" or polygons (only {', '.join(kinds)} cells)" if kinds else ""))
+    return np.concatenate(blocks)
+
+
+def _fan(points: np.ndarray, cells: np.ndarray, kind: str, where: str) -> np.ndarray:
+    """Polygons (m, n) split into m (n - 2) triangles by a fan from each first vertex.
+
+    Refuses a non-convex polygon (a reflex corner in the plane of its Newell
+    normal), which a fan would cover wrongly.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    m, n = cells.shape
+    if n < 3:
+        raise ValueError(f"{where}: a {kind} cell has {n} vertices (fewer than 3)")
+    if cells.min() < 0 or cells.max() >= len(points):
+        bad = int(np.flatnonzero(((cells < 0) | (cells >= len(points))).any(axis=1))[0])
+        raise ValueError(f"{where}: {kind} cell {bad} has a vertex index outside "
+                         f"[0, {len(points)}): {cells[bad].tolist()}")
+    if n > 3:
+        p = points[cells]                                 # (m, n, 3)
+        nxt = np.roll(p, -1, axis=1)
+        normal = np.cross(p, nxt).sum(axis=1)             # Newell's normal, (m, 3)
+        e = nxt - p                                       # edge i: p_i -> p_i+1
+        turn = np.cross(e, np.roll(e, -1, axis=1))        # at corner i + 1
+        dot = np.einsum("mij,mj->mi", turn, normal)
+        size = np.linalg.norm(turn, axis=2) * np.linalg.norm(normal, axis=1)[:, None]
+        reflex = (dot < -1e-9 * size).any(axis=1)
+        if reflex.any():
+            bad = int(np.flatnonzero(reflex)[0])
+            raise ValueError(f"{where}: {kind} cell {bad} (vertices {cells[bad].tolist()}) is "
+                             f"not convex; grainsim splits polygons by a fan from the first "
+                             f"vertex, right for convex ones only: triangulate it first")
+    k = np.arange(1, n - 1)
+    tris = np.stack([np.repeat(cells[:, :1], n - 2, axis=1), cells[:, k], cells[:, k + 1]],
+                    axis=2)
+    return tris.reshape(-1, 3)
+
+
 def _name_of(path: Path) -> str:
     stem = "".join(c if (c.isalnum() or c == "_") else "_" for c in path.stem)
     return stem if stem.isidentifier() else f"mesh_{stem}"
@@ -422,11 +639,47 @@ def _frame(axis: Sequence[float]) -> np.ndarray:
     return np.stack([u, np.cross(a, u), a])
 
 
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be positive and finite, got {value!r}")
-    return value
+def _number(name: str, value: Any) -> float:
+    """``value`` as a finite float, or a ``ValueError`` naming ``name``."""
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not (math.isfinite(number) and number > 0.0):
+        raise ValueError(f"{name} must be positive and finite, got {number!r}")
+    return number
+
+
+def _pair(name: str, value: Any, positive: bool = False) -> tuple[float, float]:
+    """Two finite numbers (positive ones when asked), or a ``ValueError`` naming ``name``."""
+    try:
+        items = list(value)
+    except TypeError:
+        raise ValueError(f"{name} must be 2 numbers (x, y), got {value!r}") from None
+    if len(items) != 2:
+        raise ValueError(f"{name} must be 2 numbers (x, y), got {len(items)}: {value!r}")
+    check = _positive if positive else _number
+    return check(name, items[0]), check(name, items[1])
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def _segments(n: int, name: str = "segments") -> int:
@@ -461,7 +714,14 @@ def cylinder(radius: float, length: float, *, segments: int = 48, rings: int = 1
     closed : bool
         Cap both ends (a fan of ``segments`` triangles about the axis).
     **options
-        ``material``, ``name`` of :class:`Mesh`.
+        ``material``, ``name``, ``merge_tolerance`` of :class:`Mesh`.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: a size not positive and finite, ``segments`` or
+        ``rings`` not an integer in range, ``center`` or ``axis`` not a finite
+        3-vector (``axis`` not zero), ``closed`` not a bool.
     """
     r, h = _positive("radius", radius), _positive("length", length)
     n = _segments(segments)
@@ -469,6 +729,7 @@ def cylinder(radius: float, length: float, *, segments: int = 48, rings: int = 1
         raise ValueError(f"rings must be an integer >= 1, got {rings!r}")
     u, w, a = _frame(axis)
     c = _vector("center", center)
+    closed = _flag("closed", closed)
     phi = 2.0 * np.pi * np.arange(n) / n
     verts = []
     for j in range(rings + 1):
@@ -496,7 +757,16 @@ def funnel(top_radius: float, orifice_radius: float, height: float, *, segments:
     The axis is vertical (z); the orifice (radius ``orifice_radius``, open) is
     at height ``orifice_z``, the cone's top rim at ``orifice_z + height``, and
     a vertical wall of ``wall_height`` above it when > 0.  ``center`` (x, y)
-    places the axis.
+    places the axis.  ``segments`` facets around, ``rings`` along the cone;
+    ``**options``: ``material``, ``name``, ``merge_tolerance`` of :class:`Mesh`.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: a radius or ``height`` not positive and finite,
+        ``orifice_radius >= top_radius``, ``wall_height`` negative or not
+        finite, ``orifice_z`` not finite, ``center`` not 2 finite numbers,
+        ``segments`` or ``rings`` not an integer in range.
     """
     rt, ro, h = (_positive("top_radius", top_radius), _positive("orifice_radius", orifice_radius),
                  _positive("height", height))
@@ -505,10 +775,11 @@ def funnel(top_radius: float, orifice_radius: float, height: float, *, segments:
     n = _segments(segments)
     if isinstance(rings, bool) or not isinstance(rings, (int, np.integer)) or rings < 1:
         raise ValueError(f"rings must be an integer >= 1, got {rings!r}")
-    wall_height = float(wall_height)
-    if not (math.isfinite(wall_height) and wall_height >= 0.0):
+    wall_height = _number("wall_height", wall_height)
+    if wall_height < 0.0:
         raise ValueError(f"wall_height must be >= 0, got {wall_height!r}")
-    cx, cy = (float(c) for c in center)
+    orifice_z = _number("orifice_z", orifice_z)
+    cx, cy = _pair("center", center)
     phi = 2.0 * np.pi * np.arange(n) / n
     verts = []
     levels = [(ro + (rt - ro) * j / rings, orifice_z + h * j / rings) for j in range(rings + 1)]
@@ -537,10 +808,21 @@ def plate_with_hole(size: Sequence[float], hole: Sequence[float], *,
     hole_center : (2,) float
         Hole centre relative to the plate centre (x, y); the hole must lie
         strictly inside the plate.
+    center : (3,) float
+        Plate centre (m).
+    **options
+        ``material``, ``name``, ``merge_tolerance`` of :class:`Mesh`.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument: ``size`` or ``hole`` not 2 positive finite
+        numbers, ``hole_center`` not 2 finite numbers, ``center`` not a finite
+        3-vector, or the hole not strictly inside the plate.
     """
-    sx, sy = (_positive("size", s) for s in size)
-    hx, hy = (_positive("hole", s) for s in hole)
-    ox, oy = (float(c) for c in hole_center)
+    sx, sy = _pair("size", size, positive=True)
+    hx, hy = _pair("hole", hole, positive=True)
+    ox, oy = _pair("hole_center", hole_center)
     c = _vector("center", center)
     xs = [-0.5 * sx, ox - 0.5 * hx, ox + 0.5 * hx, 0.5 * sx]
     ys = [-0.5 * sy, oy - 0.5 * hy, oy + 0.5 * hy, 0.5 * sy]

@@ -600,7 +600,8 @@ def mesh_from_spec(spec: dict, materials: dict) -> Mesh:
                               material=material, merge_tolerance=tolerance)
     else:
         make = getattr(shapes, MESH_SHAPE_FUNCTIONS[spec["shape"]])
-        mesh = make(**spec["params"], name=spec["name"], material=material)
+        mesh = make(**spec["params"], name=spec["name"], material=material,
+                    merge_tolerance=tolerance)
     if "move" in spec:
         mesh = mesh.translating(spec["move"])
     if "rotate" in spec:

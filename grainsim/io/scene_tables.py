@@ -436,8 +436,9 @@ SCHEMA: tuple[Table, ...] = (
               Key("material", "string", _MATERIAL_NAME, default_text="the walls'"),
               Key("move", "vector", "Constant translation velocity.", unit="m/s"),
               Key("rotate", "table", "Constant rotation (``[meshes.rotate]``)."),
-              Key("merge_tolerance", "number", "Distance under which a file's vertices "
-                  "are merged (the mesh's default when not given).", unit="m"),
+              Key("merge_tolerance", "number", "Distance under which the mesh's vertices "
+                  "(a file's or a generated shape's) are merged, >= 0.",
+                  default_text="1e-9 of the bounding-box diagonal", unit="m"),
           ), array=True, notes="Give exactly one of ``file`` and ``shape``; ``params`` "
           "belong to a shape and ``scale`` to a file."),
     *_MESH_PARAMS,

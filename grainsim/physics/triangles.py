@@ -79,6 +79,21 @@ def feature_flags(vertices: np.ndarray, triangles: np.ndarray
     Edge ``k`` of a triangle runs from its node ``k`` to node ``k + 1`` (mod 3),
     corner ``k`` is node ``k``, as in LIGGGHTS.
 
+    LIGGGHTS compares each triangle's edges with those of every earlier
+    triangle sharing them; the outcome is that of the last comparison: on an
+    edge shared by several triangles (in index order) all but the last are
+    inactive, and the last is active unless it is coplanar with the one
+    before it.  A corner is colinear when two of the distinct edges meeting
+    there are parallel or antiparallel within ``CURVATURE``.  Both are found
+    here in time linear in the number of triangles (sorting aside): edges by
+    sorting their vertex pairs, colinear pairs among a vertex's neighbours by
+    comparing all pairs at vertices with few neighbours and by a grid on the
+    unit sphere (cells of the largest chord between two directions that
+    count as colinear) at the hub of a fan.  Dot products within ``1e-9`` of
+    ``CURVATURE`` are recomputed exactly as the pairwise rule does, so the
+    flags are the pairwise rule's to the bit (``tests/test_robustness_mesh.py``
+    compares them).
+
     Parameters
     ----------
     vertices : (V, 3) float64
@@ -89,49 +104,128 @@ def feature_flags(vertices: np.ndarray, triangles: np.ndarray
     -------
     edge_active, corner_active : (T, 3) bool
     """
-    t = triangles.shape[0]
-    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    tri = np.asarray(triangles, dtype=np.int64)
+    t = tri.shape[0]
+    a, b, c = (vertices[tri[:, k]] for k in range(3))
     normal = np.cross(b - a, c - a)
     normal /= np.linalg.norm(normal, axis=1)[:, None]
     edge_active = np.ones((t, 3), np.bool_)
     corner_active = np.ones((t, 3), np.bool_)
-    # Shared edges, pair by pair in LIGGGHTS' order (i against every earlier j).
-    edges: dict[tuple[int, int], list[tuple[int, int]]] = {}
-    for i in range(t):
-        for k in range(3):
-            key = tuple(sorted((int(triangles[i, k]), int(triangles[i, (k + 1) % 3]))))
-            for j, jk in edges.get(key, ()):
-                coplanar = abs(float(normal[i] @ normal[j])) >= CURVATURE
-                if coplanar:
-                    edge_active[i, k] = False
-                    edge_active[j, jk] = False
-                else:  # active on the larger index only
-                    edge_active[j, jk] = False
-                    edge_active[i, k] = True
-            edges.setdefault(key, []).append((i, k))
-    # Corners: all triangles sharing the vertex.
-    around: dict[int, list[tuple[int, int]]] = {}
-    for i in range(t):
-        for k in range(3):
-            around.setdefault(int(triangles[i, k]), []).append((i, k))
-    for node, members in around.items():
-        vecs, ends, any_active = [], [], False
-        for i, k in members:
-            nxt, prv = int(triangles[i, (k + 1) % 3]), int(triangles[i, (k + 2) % 3])
-            for other in (nxt, prv):
-                d = vertices[other] - vertices[node]
-                vecs.append(d / np.linalg.norm(d))
-                ends.append(other)
-            any_active |= bool(edge_active[i, k] or edge_active[i, (k + 2) % 3])
-        colinear = False
-        for p in range(len(vecs)):
-            for q in range(p + 1, len(vecs)):
-                if ends[p] != ends[q] and abs(float(vecs[p] @ vecs[q])) > CURVATURE:
-                    colinear = True
-        top = max(i for i, _ in members)
-        for i, k in members:
-            corner_active[i, k] = (not colinear) and any_active and i == top
+    if t == 0:
+        return edge_active, corner_active
+    # Shared edges: slot 3 i + k is edge k of triangle i, LIGGGHTS' order; a stable sort
+    # keeps that order among the slots of one edge.
+    nxt = np.roll(tri, -1, axis=1)
+    lo, hi = np.minimum(tri, nxt).reshape(-1), np.maximum(tri, nxt).reshape(-1)
+    order = np.lexsort((hi, lo))
+    same = (lo[order][1:] == lo[order][:-1]) & (hi[order][1:] == hi[order][:-1])
+    flat = edge_active.reshape(-1)
+    flat[order[:-1][same]] = False                # every member followed by another
+    last = np.flatnonzero(same & np.append(~same[1:], True)) + 1  # last of each group
+    current, before = order[last] // 3, order[last - 1] // 3
+    flat[order[last]] = ~_coplanar(normal, current, before)
+    # Corners.
+    v = len(vertices)
+    node = tri.reshape(-1)
+    owner = np.repeat(np.arange(t), 3)
+    touching = (edge_active | np.roll(edge_active, 1, axis=1)).reshape(-1)  # edges k, k - 1
+    any_active = np.bincount(node, weights=touching, minlength=v) > 0
+    top = np.full(v, -1, np.int64)
+    np.maximum.at(top, node, owner)
+    colinear = _colinear_nodes(vertices, tri)
+    corner_active[:] = (~colinear[node] & any_active[node] & (owner == top[node])
+                        ).reshape(t, 3)
     return edge_active, corner_active
+
+
+#: Dot products closer than this to ``CURVATURE`` are recomputed as the pairwise rule does.
+_MARGIN = 1e-9
+#: Vertices with at most this many distinct neighbours compare all pairs at once.
+_FEW = 24
+
+
+def _coplanar(normal: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``|n_i . n_j| >= CURVATURE`` for index arrays, exactly as the scalar expression."""
+    dot = np.abs(np.einsum("ij,ij->i", normal[i], normal[j]))
+    out = dot >= CURVATURE
+    for q in np.flatnonzero(np.abs(dot - CURVATURE) <= _MARGIN):
+        out[q] = abs(float(normal[i[q]] @ normal[j[q]])) >= CURVATURE
+    return out
+
+
+def _colinear_exactly(vertices: np.ndarray, node: int, e: int, f: int) -> bool:
+    """The pairwise rule's test on two edges ``node -> e``, ``node -> f``, as it computes it."""
+    d = vertices[e] - vertices[node]
+    p = d / np.linalg.norm(d)
+    d = vertices[f] - vertices[node]
+    q = d / np.linalg.norm(d)
+    return abs(float(p @ q)) > CURVATURE
+
+
+def _colinear_nodes(vertices: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Per vertex: do two distinct edges meeting there lie on one line (``> CURVATURE``)?"""
+    v = len(vertices)
+    src = np.concatenate([tri.reshape(-1), tri.reshape(-1)])
+    dst = np.concatenate([np.roll(tri, -1, axis=1).reshape(-1),
+                          np.roll(tri, -2, axis=1).reshape(-1)])
+    pairs = np.unique(src * v + dst)              # distinct (node, neighbour), by node
+    src, dst = pairs // v, pairs % v
+    d = vertices[dst] - vertices[src]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    starts = np.flatnonzero(np.r_[True, src[1:] != src[:-1]])
+    counts = np.diff(np.r_[starts, len(src)])
+    colinear = np.zeros(v, np.bool_)
+    for m in np.unique(counts):
+        groups = starts[counts == m]
+        if m < 2:
+            continue
+        if m > _FEW:
+            for s in groups:
+                colinear[src[s]] = _fan_colinear(vertices, int(src[s]), dst[s:s + m],
+                                                 u[s:s + m])
+            continue
+        index = groups[:, None] + np.arange(m)    # (g, m)
+        dots = np.abs(np.einsum("gad,gbd->gab", u[index], u[index]))
+        upper = np.triu(np.ones((m, m), np.bool_), 1)
+        sure = ((dots > CURVATURE + _MARGIN) & upper).any(axis=(1, 2))
+        colinear[src[groups[sure]]] = True
+        near = (np.abs(dots - CURVATURE) <= _MARGIN) & upper & ~sure[:, None, None]
+        for g, p, q in zip(*np.nonzero(near)):
+            n = int(src[groups[g]])
+            if not colinear[n] and _colinear_exactly(vertices, n, int(dst[index[g, p]]),
+                                                     int(dst[index[g, q]])):
+                colinear[n] = True
+    return colinear
+
+
+def _fan_colinear(vertices: np.ndarray, node: int, ends: np.ndarray, u: np.ndarray) -> bool:
+    """The colinear test at a vertex of many neighbours (a fan's hub), by a grid of directions.
+
+    Two unit vectors with ``p . q > CURVATURE - _MARGIN`` are closer than the
+    cell size ``h``, so ``q`` lies in one of the 27 cells around ``p`` (and an
+    antiparallel one around ``-p``).  Before the first colinear pair is found
+    the directions are pairwise farther apart than about ``h``, so each cell
+    holds a bounded number: linear in the neighbours, and it stops at the
+    first colinear pair.
+    """
+    h = 1.001 * float(np.sqrt(2.0 - 2.0 * (CURVATURE - _MARGIN)))
+    keys = np.floor(u / h).astype(np.int64)
+    anti = np.floor(-u / h).astype(np.int64)
+    cells: dict[tuple[int, int, int], list[int]] = {}
+    offsets = [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)]
+    for p in range(len(u)):
+        for key in (keys[p], anti[p]):
+            kx, ky, kz = int(key[0]), int(key[1]), int(key[2])
+            for dx, dy, dz in offsets:
+                for q in cells.get((kx + dx, ky + dy, kz + dz), ()):
+                    dot = abs(float(u[p, 0] * u[q, 0] + u[p, 1] * u[q, 1] + u[p, 2] * u[q, 2]))
+                    if dot > CURVATURE + _MARGIN:
+                        return True
+                    if dot >= CURVATURE - _MARGIN and _colinear_exactly(
+                            vertices, node, int(ends[p]), int(ends[q])):
+                        return True
+        cells.setdefault((int(keys[p, 0]), int(keys[p, 1]), int(keys[p, 2])), []).append(p)
+    return False
 
 
 @njit(cache=True, parallel=True)
