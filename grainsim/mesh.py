@@ -231,7 +231,11 @@ class Mesh:
                 f"in mm)")
         if merge_tolerance is None:
             merge_tolerance = MERGE_TOLERANCE * diagonal
-        merge_tolerance = float(merge_tolerance)
+        try:
+            merge_tolerance = float(merge_tolerance)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}: merge_tolerance must be a number, got "
+                             f"{merge_tolerance!r}") from None
         if not (math.isfinite(merge_tolerance) and merge_tolerance >= 0.0):
             raise ValueError(f"{label}: merge_tolerance must be finite and >= 0, got "
                              f"{merge_tolerance!r}")
@@ -295,9 +299,7 @@ class Mesh:
             cannot use, a non-convex polygon, or bad geometry.
         """
         path = Path(path)
-        scale = float(scale)
-        if not (math.isfinite(scale) and scale > 0.0):
-            raise ValueError(f"scale must be positive and finite, got {scale!r}")
+        scale = _positive("scale", scale)
         where = f"mesh file {str(path)!r}"
         if path.is_dir():
             raise ValueError(f"{where} is a directory, not a mesh file")
@@ -380,9 +382,7 @@ class Mesh:
         norm = float(np.linalg.norm(a))
         if norm == 0.0:
             raise ValueError("rotation axis must not be zero")
-        omega = float(angular_velocity)
-        if not math.isfinite(omega):
-            raise ValueError(f"angular_velocity must be finite, got {angular_velocity!r}")
+        omega = _number("angular_velocity", angular_velocity)
         m = self.motion
         if m is not None and m.rotates:
             raise ValueError("this mesh already rotates; give one rotating()")

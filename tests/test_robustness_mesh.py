@@ -261,7 +261,7 @@ def test_feature_flags_equal_the_pairwise_rule(name, vertices, triangles):
 
 
 def test_feature_flags_at_a_fan_hub_take_linear_time():
-    # 2,000 segments took 23 s with the pairwise rule (quadratic in the hub's valence).
+    # 2,000 segments took 46 s with the pairwise rule (quadratic in the hub's valence).
     drum = cylinder(0.05, 0.06, segments=2000)
     start = time.perf_counter()
     feature_flags(drum.vertices, drum.triangles)
@@ -308,6 +308,16 @@ def test_coordinates_far_from_the_origin_merge_without_overflow():
 def test_generator_arguments_are_named(make, name):
     with pytest.raises(ValueError, match=rf"^{name} must"):
         make()
+
+
+def test_mesh_and_motion_numbers_are_named():
+    v, t = [[0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]
+    with pytest.raises(ValueError, match="merge_tolerance must be a number"):
+        Mesh(v, t, merge_tolerance="fine")
+    with pytest.raises(ValueError, match="angular_velocity must be a number"):
+        Mesh(v, t).rotating((0, 0, 0), (0, 0, 1), "fast")
+    with pytest.raises(ValueError, match="scale must be a number"):
+        Mesh.from_file("x.stl", scale="mm")
 
 
 def test_an_ascii_stl_reads_without_a_warning(tmp_path):
