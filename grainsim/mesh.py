@@ -468,12 +468,20 @@ def _check_stl(path: Path, where: str) -> None:
 
     meshio takes a file whose size is not ``84 + 50 n`` (``n``: the count in
     bytes 80-84) for ASCII; a binary file cut short then fails as text.  Text
-    here: no NUL byte and nothing above 127 in the first 4 KiB.
+    here: the first 4 KiB hold no NUL byte and are valid UTF-8 (a solid's name
+    may not be ASCII).
     """
+    import codecs
+
     size = path.stat().st_size
     with open(path, "rb") as f:
         head = f.read(4096)
-    if b"\0" not in head and max(head, default=0) < 128:
+    try:
+        codecs.getincrementaldecoder("utf-8")().decode(head, final=False)
+        text = b"\0" not in head
+    except UnicodeDecodeError:
+        text = False
+    if text:
         return  # ASCII STL: meshio's text reader says what is wrong with it
     if size < 84:
         raise ValueError(f"{where} is not an ASCII STL and is too short ({size} bytes) for a "

@@ -337,6 +337,13 @@ def test_a_truncated_binary_stl_is_called_truncated(tmp_path):
         Mesh.from_file(cut)
 
 
+def test_an_ascii_stl_with_a_utf8_name_is_not_taken_for_a_binary_one(tmp_path):
+    path = cylinder(0.05, 0.02, segments=12).to_file(tmp_path / "a.stl", binary=False)
+    text = path.read_text().split("\n", 1)[1]
+    path.write_text("solid Bauteil_\u00e4\n" + text, encoding="utf-8")
+    assert len(Mesh.from_file(path)) == 48
+
+
 def test_a_directory_is_called_a_directory(tmp_path):
     (tmp_path / "x.stl").mkdir()
     with pytest.raises(ValueError, match="x.stl.*is a directory"):
