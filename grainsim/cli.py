@@ -345,30 +345,22 @@ def main(argv: list[str] | None = None) -> int:
     from .simulation import SimulationError, WriterError
     from .study.errors import CaseFailedError, ContactMismatchError, SchedulerError
 
+    # What each kind of failure prints and returns (first match wins).
+    outcomes = (((KeyboardInterrupt,), "interrupted", 130),
+                ((ValueError,), "error", 2),  # bad options, scenes, files, output folders
+                ((SimulationError,), "simulation error", 1),
+                ((OSError, MemoryError, WriterError, CaseFailedError, ContactMismatchError,
+                  SchedulerError, CudaUnavailableError), "error", 1))
     args = build_parser().parse_args(argv)
     try:
         return _call(args)
-    except KeyboardInterrupt:
+    except tuple(kind for kinds, _, _ in outcomes for kind in kinds) as error:
         if args.debug:
             raise
-        print("grainsim: interrupted", file=sys.stderr)
-        return 130
-    except ValueError as error:  # bad options, scenes, files, output folders
-        if args.debug:
-            raise
-        print(f"grainsim: error: {_message(error)}", file=sys.stderr)
-        return 2
-    except SimulationError as error:
-        if args.debug:
-            raise
-        print(f"grainsim: simulation error: {_message(error)}", file=sys.stderr)
-        return 1
-    except (OSError, MemoryError, WriterError, CaseFailedError, ContactMismatchError,
-            SchedulerError, CudaUnavailableError) as error:
-        if args.debug:
-            raise
-        print(f"grainsim: error: {_message(error)}", file=sys.stderr)
-        return 1
+        label, status = next((lab, st) for kinds, lab, st in outcomes if isinstance(error, kinds))
+        detail = "" if isinstance(error, KeyboardInterrupt) else f": {_message(error)}"
+        print(f"grainsim: {label}{detail}", file=sys.stderr)
+        return status
 
 
 def _call(args: argparse.Namespace) -> int:
