@@ -118,6 +118,18 @@ def test_device_step_refuses_what_is_not_on_the_device():
         DeviceStep(make_sim("hooke_cdt", n_side=3, grid="brute"))
 
 
+@pytest.mark.parametrize("threads", [544, 1024])
+def test_device_step_refuses_more_threads_than_a_kernel_accepts(threads):
+    """Above 512 threads per block ``kick_drift`` (80 registers for sm_90, 800 at most),
+    ``walls`` (114, 576) and ``pairs`` (102, 608) are refused, before any GPU is asked
+    for (``tests/test_gpu_sass.py`` checks the registers allow 512)."""
+    sim = make_sim("hooke_cdt", n_side=3)
+    with pytest.raises(ValueError, match=rf"threads_per_block={threads}: {threads} threads per "
+                       r"block is more than kernel grainsim\.gpu\.step_kernels\.kick_drift "
+                       r"accepts: at most 512"):
+        DeviceStep(sim, threads_per_block=threads)
+
+
 def test_the_cases_cover_both_grids_a_restart_and_device_step():
     assert set(HOW) == set(CASES) | {FAILING}
     assert {"restart", "overlap", "device_step"} <= set(HOW.values())

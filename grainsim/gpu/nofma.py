@@ -6,6 +6,11 @@ A GPU result equals the CPU result bit for bit only if both round every
 operation the same way.  NVVM contracts ``a * b + c`` into ``fma.rn.f64`` by
 default (one rounding instead of two), and numba-cuda has no public switch to
 stop it (NVIDIA/numba-cuda#118, PR #839).  NVVM itself accepts ``-fma=0``.
+It has effect only when NVVM emits PTX: with link-time optimisation (which
+numba-cuda turns on whenever nvJitLink is installed) NVVM emits LTO-IR and
+nvJitLink contracts at link time, whatever NVVM was told.  So the registered
+kernels are compiled with ``lto=False`` (:func:`grainsim.gpu.kernels.jit_options`),
+and :func:`no_fma` refuses LTO-IR outright.
 
 How
 ---
@@ -19,7 +24,10 @@ other packages compiled outside that block is untouched.  ``fastmath`` must stay
 off for our kernels (it turns ``fma`` back on and flushes denormals).
 
 ``tests/test_gpu_ptx.py`` compiles every registered kernel to PTX and fails if
-``fma.rn.f64`` appears, so a numba-cuda change that breaks this is caught.
+``fma.rn.f64`` appears; ``tests/test_gpu_sass.py`` builds each as a launch on a
+GPU builds it (compile and link, :mod:`grainsim.gpu.offline`) and compares the
+multiply-adds of its machine code with an assembly that contracts nothing, so
+a numba-cuda change that breaks this is caught.
 When numba-cuda grows a public option, replace this module by it.
 """
 
@@ -33,6 +41,9 @@ from typing import Any
 from .availability import simulator_enabled
 
 __all__ = ["install", "no_fma"]
+
+#: Whether :func:`no_fma` refuses LTO-IR (the tests switch it off to show why).
+REFUSE_LTO = True
 
 _state = threading.local()
 _installed = False
@@ -57,6 +68,10 @@ def install() -> None:
             if _active():
                 if options.get("fastmath"):
                     raise ValueError("grainsim kernels must not be compiled with fastmath")
+                if "gen-lto" in options and REFUSE_LTO:
+                    raise ValueError(
+                        "grainsim kernels must not be compiled with link-time optimisation "
+                        "(lto=False): nvJitLink would contract multiply-adds")
                 options["fma"] = False
             return original(llvmir, **options)
 
@@ -67,7 +82,13 @@ def install() -> None:
 
 @contextmanager
 def no_fma() -> Iterator[None]:
-    """Within this block, kernels compiled by this thread get NVVM's ``-fma=0``."""
+    """Within this block, kernels compiled by this thread get NVVM's ``-fma=0``.
+
+    Raises
+    ------
+    ValueError
+        When a kernel is compiled inside with ``fastmath`` or to LTO-IR.
+    """
     install()
     _state.depth = getattr(_state, "depth", 0) + 1
     try:

@@ -56,6 +56,8 @@ __all__ = ["DeviceStep"]
 _STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
 #: Phases :meth:`DeviceStep.phase_seconds` reports, in step order.
 PHASES = ("integration", "rebuild", "walls", "pairs", "gather")
+#: The kernels a step launches with ``threads_per_block``.
+_KERNELS = (kick_drift_kernel, walls_kernel, pairs_kernel, gather_kernel, carry_kernel)
 #: Pair-list arrays on the device.
 _PAIRS = ("first", "second", "key_second", "start", "neighbor_start", "neighbor_entry",
           "shifts", "reference", "reference_images")
@@ -74,7 +76,11 @@ class DeviceStep:
         ``device="cuda"`` simulation makes its own; running a CPU one
         (``sim.run``) continues on the CPU from the downloaded state.
     threads_per_block : int
-        CUDA block size of every launch (any value gives the same bits).
+        CUDA block size of every launch: at most the limit of each kernel of
+        the step (:attr:`~grainsim.gpu.kernels.Kernel.max_threads`: 512 for
+        ``kick_drift``, ``walls`` and ``pairs``, whose registers allow no more
+        than 576 to 800 on a GPU; lower if the driver says so).  Every accepted
+        value gives the same bits.
 
     Raises
     ------
@@ -82,7 +88,9 @@ class DeviceStep:
         For features not on the device yet: meshes, insertions, outlets, grids
         other than ``center`` and ``overlap``.
     ValueError
-        If ``threads_per_block`` is not an integer in [1, 1024].
+        If ``threads_per_block`` is not an integer in [1, 1024], or is more
+        than a kernel of the step accepts (the message names the kernel and
+        its limit).
     CudaUnavailableError
         Without numba-cuda, a driver or a GPU.
     """
@@ -99,7 +107,9 @@ class DeviceStep:
         refused = seam.cuda_refusal(sim.grid, sim.outlets, sim.insertions, sim.meshes)
         if refused:
             raise NotImplementedError(f"DeviceStep: {refused}")
+        self._check_threads(int(threads_per_block), device=False)
         require_cuda("DeviceStep")
+        self._check_threads(int(threads_per_block), device=True)
         from numba import cuda
 
         self._cuda = cuda
@@ -127,6 +137,15 @@ class DeviceStep:
         self._upload_pairs(pairs, pairs.history)
         self._events: list[tuple[str, Any, Any]] | None = None
         engine.stepper = self
+
+    @staticmethod
+    def _check_threads(threads: int, device: bool) -> None:
+        """Refuse ``threads`` per block above a step kernel's limit (see ``__init__``)."""
+        for kernel in _KERNELS:
+            try:
+                kernel.check_threads(threads, device=device)
+            except ValueError as error:
+                raise ValueError(f"threads_per_block={threads}: {error}") from None
 
     # ---- timing (benchmarks) ----------------------------------------------------------
     def time_phases(self, enabled: bool = True) -> None:

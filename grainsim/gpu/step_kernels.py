@@ -120,7 +120,7 @@ def pairs(model, first, second, positions, velocities, omegas, radii, masses, ty
 
 
 @kernel(_sig("void(i1, i1, f2, f2, f2, f2, f1, f1, f1, b1, i1, b1, f2, f2, f1, f1, float64, "
-             "boolean, float64, f2, f2, f2, f2, i1)"))
+             "boolean, float64, f2, f2, f2, f2, i1)"), max_threads=1024)
 def gather(neighbor_start, neighbor_entry, pair_result, positions, velocities, omegas, masses,
            inv_mass, inv_inertia, active, ids, wall_flag, wall_force, wall_torque, wall_overlap,
            gravity, dt, kick, max_overlap, forces, torques, new_velocities, new_omegas, bad):
@@ -138,7 +138,7 @@ def gather(neighbor_start, neighbor_entry, pair_result, positions, velocities, o
             cuda.atomic.min(bad, 0, ids[i])
 
 
-@kernel(_sig("void(i1, i1, f2, i1, i1, i1, i1, f2)"))
+@kernel(_sig("void(i1, i1, f2, i1, i1, i1, i1, f2)"), max_threads=1024)
 def carry(old_start, old_key_second, old_history, old_index_of_id, new_start, new_key_second,
           new_ids, new_history):
     """:func:`~grainsim.physics.history.carry_history` per thread (one first body each)."""
