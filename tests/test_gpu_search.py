@@ -79,3 +79,31 @@ def test_simulated_device_input_errors_match_cpu(simulated: Path) -> None:
         with pytest.raises(ValueError) as cpu:
             validate_particles(x, r)
         assert errors[name] == str(cpu.value), name
+
+
+def test_seconds_are_read_after_the_device_finishes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``stats["seconds"]``: the clock is read after a synchronisation that follows the last
+    launch (launches are asynchronous), not while the search kernels may still run."""
+    from grainsim.gpu import search
+
+    events: list[str] = []
+
+    class _Clock:
+        @staticmethod
+        def perf_counter() -> float:
+            events.append("clock")
+            return float(len(events))
+
+    def fake_search(pos, rad, cell_size, margin):
+        events.append("launch")  # the search's kernels: queued, not finished
+        return "pairs", "distances", "offsets", {}
+
+    monkeypatch.setattr(search, "time", _Clock)
+    monkeypatch.setattr(search, "_particles", lambda positions, radii: (positions, radii))
+    monkeypatch.setattr(search, "_center", fake_search)
+    monkeypatch.setattr(search, "synchronize", lambda: events.append("synchronize"),
+                        raising=False)
+    x, r = np.zeros((2, 3)), np.ones(2)
+    found = search.find_contacts_cuda(x, r, keep_on_device=True)
+    assert events == ["clock", "launch", "synchronize", "clock"]
+    assert found.stats["seconds"] == 3.0

@@ -22,7 +22,8 @@ import numpy as np
 from .availability import simulator_enabled
 
 __all__ = ["as_device", "backend", "bounding_box", "empty", "exclusive_scan", "float_sum",
-           "is_device_array", "largest", "searchsorted_range", "stable_argsort", "to_host"]
+           "is_device_array", "largest", "searchsorted_range", "stable_argsort", "synchronize",
+           "to_host"]
 
 
 def is_device_array(value: Any) -> bool:
@@ -51,6 +52,17 @@ def empty(shape: Any, dtype: Any) -> Any:
     from numba import cuda
 
     return cuda.device_array(shape, dtype=dtype)
+
+
+def synchronize() -> None:
+    """Wait until every kernel and copy queued on the device has finished.
+
+    Launches return before their kernel ends: a clock read after them without
+    this measures only the queueing.
+    """
+    from numba import cuda
+
+    cuda.synchronize()
 
 
 def to_host(array: Any) -> np.ndarray:

@@ -36,6 +36,7 @@ from .arrays import (
     largest,
     searchsorted_range,
     stable_argsort,
+    synchronize,
     to_host,
 )
 from .availability import require_cuda
@@ -101,6 +102,7 @@ def find_contacts_cuda(positions: Any, radii: Any, *, grid: str = "center",
     search = _center if grid == "center" else _overlap
     pairs, distances, offsets, stats = search(pos, rad, cell_size, margin)
     stats["device"] = "cuda"
+    synchronize()  # the last kernels may still run (launches are asynchronous)
     stats["seconds"] = time.perf_counter() - t0
     result = DeviceContacts(pairs, distances, offsets, stats)
     return result if keep_on_device else result.to_host()
