@@ -47,3 +47,25 @@ def test_the_check_would_see_fma(name: str) -> None:
     with kernels.assume_compute_capability(CC):
         ptx, _ = cuda.compile_ptx(spec.py_func, spec.signatures[0], cc=CC)
     assert "fma.rn.f64" in ptx
+
+
+def test_no_libdevice_max_or_min(compiled: dict[tuple[str, str], str]) -> None:
+    """Float ``max``/``min`` lower to libdevice ``fmax``/``fmin`` (``max.f64``) on the GPU,
+    which differ from the CPU's select for a NaN first argument: the shared bodies use
+    :mod:`grainsim.physics.selects` instead (``wrap_coordinate``, the overlap ratios)."""
+    found = [name for (name, _), ptx in compiled.items()
+             if "max.f64" in ptx or "min.f64" in ptx]
+    assert found == []
+
+
+def test_the_check_would_see_fmax() -> None:
+    """Python's ``max`` of two floats in a kernel does give ``max.f64``: the test above
+    can fail."""
+    from numba import float64
+
+    def kernel(out, a, b):
+        out[0] = max(a, b)
+        out[1] = min(a, b)
+
+    ptx, _ = cuda.compile_ptx(kernel, (float64[::1], float64, float64), cc=CC)
+    assert "max.f64" in ptx and "min.f64" in ptx

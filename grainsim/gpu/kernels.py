@@ -96,9 +96,10 @@ def launch_config(n: int, threads: int = THREADS) -> tuple[int, int]:
 def jit_options(spec: KernelSpec) -> dict[str, Any]:
     """The ``numba.cuda.jit`` options every registered kernel is compiled with.
 
-    ``lto=False`` keeps multiply-adds uncontracted (see the module notes).
+    ``lto=False`` keeps multiply-adds uncontracted (see the module notes); the
+    simulator compiles nothing and takes no such option.
     """
-    return {"lto": False}
+    return {} if simulator_enabled() else {"lto": False}
 
 
 def max_threads_for_registers(registers: int, registers_per_block: int = 65536,

@@ -91,6 +91,7 @@ import numpy as np
 from numba import njit, prange
 
 from .rolling import ROLL_EPSD2, rolling_torque
+from .selects import smaller
 
 __all__ = ["HERTZ", "LINEAR", "HOOKE", "MODELS", "PAIR_COLUMNS", "contact_force",
            "empty_pair_result", "image_offset", "pair_contact", "pair_forces", "pair_row",
@@ -306,7 +307,10 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
         return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0,
                 0.0, 0.0, 0.0)
     r = math.sqrt(rsq)
-    rinv = 1.0 / r
+    # Coincident centres have no normal: NaN forces, so the step fails on the particles
+    # (a non-finite velocity) the same way on the CPU and a GPU; 1.0 / 0.0 would raise
+    # ZeroDivisionError on the CPU and give inf on a GPU.
+    rinv = 1.0 / r if r > 0.0 else math.nan
     enx = dx * rinv
     eny = dy * rinv
     enz = dz * rinv
@@ -367,7 +371,7 @@ def pair_contact(model, i, j, positions, velocities, omegas, radii, masses, type
         tb3 += r3
     return (True, fn * enx + ft1, fn * eny + ft2, fn * enz + ft3,
             ta1, ta2, ta3, tb1, tb2, tb3,
-            s1, s2, s3, deltan / min(radii[i], radii[j]), m1, m2, m3)
+            s1, s2, s3, deltan / smaller(radii[i], radii[j]), m1, m2, m3)
 
 
 #: Columns of the per-pair result rows written by :func:`pair_forces`.  The

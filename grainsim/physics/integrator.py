@@ -29,6 +29,7 @@ import math
 from numba import njit, prange
 
 from .contact_models import PAIR_FORCE, PAIR_FORCE_SECOND, PAIR_RATIO
+from .selects import larger, smaller
 
 __all__ = ["gather_kick", "gather_particle", "kick_drift", "kick_drift_particle"]
 
@@ -167,7 +168,7 @@ def wrap_coordinate(x, lo, hi, length):
     if y < lo:
         k -= 1.0
         y += length
-    y = min(max(y, lo), math.nextafter(hi, lo))
+    y = smaller(larger(y, lo), math.nextafter(hi, lo))
     return y, int(k)
 
 
@@ -286,7 +287,7 @@ def gather_particle(i, neighbor_start, neighbor_entry, pair_result, positions, v
         t1 += row[o + 3]
         t2 += row[o + 4]
         t3 += row[o + 5]
-        worst = max(worst, row[PAIR_RATIO])
+        worst = larger(worst, row[PAIR_RATIO])
     # ---- the walls' total (wall_forces_sparse), then gravity ----
     wf1 = 0.0
     wf2 = 0.0
@@ -301,7 +302,7 @@ def gather_particle(i, neighbor_start, neighbor_entry, pair_result, positions, v
         wt1 = wall_torque[i, 0]
         wt2 = wall_torque[i, 1]
         wt3 = wall_torque[i, 2]
-        worst = max(worst, wall_overlap[i])
+        worst = larger(worst, wall_overlap[i])
     f1 += wf1
     f2 += wf2
     f3 += wf3

@@ -24,6 +24,7 @@ open faces: particles wrap around it (:mod:`grainsim.contact.periodic`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -33,6 +34,7 @@ from numba import njit, prange
 from ..contact.periodic import AXES, box_lengths, validate_periodic
 from .contact_models import _MUR, HOOKE, contact_force, spring_energy
 from .rolling import ROLL_EPSD2, rolling_torque
+from .selects import larger
 
 __all__ = ["FACES", "Box", "wall_contact", "wall_forces_sparse", "walls_of_particle",
            "wall_elastic_energy"]
@@ -170,7 +172,9 @@ def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, type
         return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     deltan = radius - dist
     r = radius - deltan
-    rinv = 1.0 / r
+    # A centre on the wall has no normal: NaN forces, the step fails the same way on the
+    # CPU and a GPU (see contact_models.pair_row).
+    rinv = 1.0 / r if r > 0.0 else math.nan
     # delta vector from the wall to the centre; en = delta * rinv (as LIGGGHTS).
     d1 = 0.0
     d2 = 0.0
@@ -347,7 +351,7 @@ def walls_of_particle(i, model, positions, velocities, omegas, radii, masses, ty
             t1 += u1
             t2 += u2
             t3 += u3
-            worst = max(worst, ratio)
+            worst = larger(worst, ratio)
     force[i, 0] = f1
     force[i, 1] = f2
     force[i, 2] = f3
