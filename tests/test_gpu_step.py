@@ -121,7 +121,7 @@ def test_device_step_refuses_what_is_not_on_the_device():
 @pytest.mark.parametrize("threads", [544, 1024])
 def test_device_step_refuses_more_threads_than_a_kernel_accepts(threads):
     """Above 512 threads per block ``kick_drift`` (80 registers for sm_90, 800 at most),
-    ``walls`` (114, 576) and ``pairs`` (102, 608) are refused, before any GPU is asked
+    ``walls`` (114, 544) and ``pairs`` (104, 608) are refused, before any GPU is asked
     for (``tests/test_gpu_sass.py`` checks the registers allow 512)."""
     sim = make_sim("hooke_cdt", n_side=3)
     with pytest.raises(ValueError, match=rf"threads_per_block={threads}: {threads} threads per "

@@ -37,7 +37,7 @@ How a kernel is compiled for a GPU (:func:`jit_options`):
 How many threads per block a kernel accepts: a block has 65,536 registers, so
 a kernel using ``r`` registers per thread launches at most
 :func:`max_threads_for_registers` ``(r)`` threads (``walls``, 114 registers for
-compute capability 9.0: 576); a launch with more fails with
+compute capability 9.0: 544); a launch with more fails with
 ``CUDA_ERROR_LAUNCH_OUT_OF_RESOURCES``.  Each kernel declares ``max_threads``
 (:data:`MAX_THREADS` unless it needs fewer registers), and a launch above it is
 refused with a :class:`ValueError` naming the kernel, on the device and under
@@ -69,7 +69,7 @@ __all__ = ["MAX_THREADS", "REGISTRY", "THREADS", "Kernel", "KernelSpec",
 THREADS = 128
 #: The most threads per block a kernel accepts unless it declares otherwise.  At
 #: 512 threads a kernel may use up to 128 registers per thread; the largest of
-#: ours, ``walls``, uses 114 for compute capability 9.0 (576 threads at most).
+#: ours, ``walls``, uses 114 for compute capability 9.0 (544 threads at most).
 MAX_THREADS = 512
 
 

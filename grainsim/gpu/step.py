@@ -79,7 +79,7 @@ class DeviceStep:
         CUDA block size of every launch: at most the limit of each kernel of
         the step (:attr:`~grainsim.gpu.kernels.Kernel.max_threads`: 512 for
         ``kick_drift``, ``walls`` and ``pairs``, whose registers allow no more
-        than 576 to 800 on a GPU; lower if the driver says so).  Every accepted
+        than 544 to 800 on a GPU; lower if the driver says so).  Every accepted
         value gives the same bits.
 
     Raises
