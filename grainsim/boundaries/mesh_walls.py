@@ -409,8 +409,8 @@ class MeshWalls:
         return out
 
     def particles_grown(self, old: int, new: int) -> None:
-        """The registry grew by particles ``old .. new - 1`` (stable ids = rows): see
-        :meth:`grow`."""
+        """The registry grew by the particles of rows ``old`` to ``new - 1`` (their stable
+        ids are their rows): see :meth:`grow`."""
         self.grow(np.arange(old, new, dtype=np.int64))
 
     def commit(self) -> None:
