@@ -661,13 +661,9 @@ def _number(name: str, value: Any) -> float:
 
 
 def _positive(name: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not (math.isfinite(number) and number > 0.0):
+    """``value`` as a positive finite float, or a ``ValueError`` naming ``name``."""
+    number = _number(name, value)
+    if not number > 0.0:
         raise ValueError(f"{name} must be positive and finite, got {number!r}")
     return number
 

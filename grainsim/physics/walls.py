@@ -188,9 +188,10 @@ def wall_contact(model, i, w, positions, velocities, omegas, radii, masses, type
         return (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0)
     deltan = radius - dist
     r = radius - deltan
-    # A centre on the wall has no normal: NaN forces, the step fails the same way on the
-    # CPU and a GPU (see contact_models.pair_row).
-    rinv = 1.0 / r if r > 0.0 else math.nan
+    # A centre exactly on the wall has no normal: NaN forces, the step fails the same way
+    # on the CPU and a GPU (see contact_models.pair_row).  A centre beyond the wall (r < 0)
+    # keeps its finite forces and fails on the overlap limit, as a wall crossed should.
+    rinv = 1.0 / r if r != 0.0 else math.nan
     # delta vector from the wall to the centre; en = delta * rinv (as LIGGGHTS).
     d1 = 0.0
     d2 = 0.0
