@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{cols[5]:>9} {cols[6]:>8} {cols[7]:>10} {cols[8]:>8} {cols[9]:>13}")
     for n in args.sizes:
         for threads in args.threads:
-            with grainsim.engine.threads.threads(threads):
+            with grainsim.base.threads.threads(threads):
                 for name in args.cases:
                     runs = [run_case(name, n, fractions[name], seed)
                             for seed in range(args.repeats)]

@@ -29,9 +29,9 @@ __all__ = ["AutoGrid", "BruteForce", "CenterGrid", "Contacts", "HierarchicalGrid
 import sys as _sys
 
 from . import scenes
+from .base.notices import GrainsimWarning
 from .boundaries import mesh
 from .boundaries.mesh import Mesh
-from .engine.notices import GrainsimWarning
 from .engine.observables import ContactForces, Stress, WallForces
 from .engine.triggers import Periodic, PeriodicTime, Trigger
 from .physics import Material

@@ -23,9 +23,9 @@ import warnings
 import numpy as np
 
 from . import __version__
+from .base.notices import GrainsimWarning
+from .base.threads import resolve_threads, threads
 from .contact import GRIDS, find_contacts
-from .engine.notices import GrainsimWarning
-from .engine.threads import resolve_threads, threads
 from .packing import DISTRIBUTIONS, random_packing
 
 

@@ -29,13 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from .base.errors import SimulationError, WriterError
+from .base.threads import threads as thread_count
 from .boundaries.mesh import Mesh
 from .engine import observe
 from .engine import state as state_io
 from .engine.cpu_step import CpuStepper
 from .engine.device import cuda_refusal
 from .engine.engine import PHASES, Engine
-from .engine.errors import SimulationError, WriterError
 from .engine.options import (
     DEFAULT_MAX_OVERLAP,
     DEFAULT_REORDER_EVERY,
@@ -45,7 +46,6 @@ from .engine.options import (
     validate_options,
 )
 from .engine.state import STATE_FORMAT
-from .engine.threads import threads as thread_count
 from .engine.triggers import Trigger
 from .engine.views import engine_value as _engine_value
 from .engine.views import observable as _observable

@@ -107,6 +107,12 @@ def test_the_cycle_finder_finds_a_cycle():
                           "grainsim.boundaries", "grainsim.sources", "grainsim.sinks")),
     ("grainsim.physics", ("grainsim.engine", "grainsim.simulation", "grainsim.gpu")),
     ("grainsim.engine", ("grainsim.gpu", "grainsim.simulation", "grainsim.io")),
+    ("grainsim.base", ("grainsim.engine", "grainsim.boundaries", "grainsim.sinks",
+                       "grainsim.sources", "grainsim.physics", "grainsim.simulation",
+                       "grainsim.io", "grainsim.gpu")),
+    ("grainsim.boundaries", ("grainsim.engine", "grainsim.simulation", "grainsim.io")),
+    ("grainsim.sinks", ("grainsim.engine", "grainsim.simulation", "grainsim.io")),
+    ("grainsim.sources", ("grainsim.engine", "grainsim.simulation", "grainsim.io")),
     ("grainsim.gpu", ("grainsim.simulation",)),
 ])
 def test_layers_import_only_downwards(floor, forbidden):

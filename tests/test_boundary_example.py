@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.engine.threads import max_threads
+from grainsim.base.threads import max_threads
 
 _spec = importlib.util.spec_from_file_location(
     "cylinder_wall", Path(__file__).resolve().parent.parent / "examples" / "cylinder_wall.py")

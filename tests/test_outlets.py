@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import grainsim
-from grainsim.engine.threads import max_threads
+from grainsim.base.threads import max_threads
 
 MAT = grainsim.Material(density=2500.0, youngs_modulus=1e7, poisson_ratio=0.3,
                         restitution=0.5, friction=0.5)

@@ -10,7 +10,7 @@ import pytest
 
 import grainsim
 import grainsim.packing.dense
-from grainsim.engine.threads import threads
+from grainsim.base.threads import threads
 from grainsim.io import SceneError, parse_scene
 from grainsim.packing import PackingError, cube_side, dense_packing, random_radii
 from grainsim.physics import FACES

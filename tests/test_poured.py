@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import nnls
 
 import grainsim
-from grainsim.engine.threads import threads
+from grainsim.base.threads import threads
 from grainsim.packing import poured_packing, random_radii
 
 CASES = [("mono", np.full(1500, 0.5)),

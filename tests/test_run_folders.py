@@ -18,8 +18,8 @@ from test_mesh_io import SCENE as MESH_SCENE
 from test_output_safety import one_line_error, pvd_files
 from test_run_checkpoint import log_without_timings, make_scene
 
+from grainsim.base.threads import max_threads
 from grainsim.cli import main
-from grainsim.engine.threads import max_threads
 from grainsim.io import OutputFolderError, SceneError, read_checkpoint, resume_run, run_scene
 from grainsim.study import SweepOptions, run_sweep
 from grainsim.study.cases import validate_options
@@ -122,7 +122,7 @@ def test_a_checkpoint_resumes_with_its_own_mesh_once_the_file_moved(tmp_path, ca
     assert "grainsim: warning: " in err and "drum.stl" in err and "Traceback" not in err
     assert log_without_timings(tmp_path / "split" / "log.csv") == \
         log_without_timings(tmp_path / "whole" / "log.csv")
-    from grainsim.engine.notices import GrainsimWarning
+    from grainsim.base.notices import GrainsimWarning
 
     with pytest.warns(GrainsimWarning, match="drum.stl.*not found.*checkpoint's copy"):
         loaded = read_checkpoint(first.checkpoint)
@@ -144,8 +144,8 @@ def test_a_zero_byte_checkpoint_is_called_empty(tmp_path, capsys):
 
 
 def test_threads_follow_one_rule():
-    from grainsim.engine.notices import GrainsimWarning
-    from grainsim.engine.threads import resolve_threads
+    from grainsim.base.notices import GrainsimWarning
+    from grainsim.base.threads import resolve_threads
 
     top = max_threads()
     for bad in (-1, -5, 1.5, True, "2"):
@@ -245,7 +245,7 @@ def test_compare_resume_of_an_empty_folder_is_refused(tmp_path, capsys, made):
 def test_warnings_of_the_cli_are_one_line(capsys, monkeypatch):
     """A GrainsimWarning raised under the CLI is printed once as ``grainsim: warning: ...``."""
     from grainsim import cli
-    from grainsim.engine.notices import GrainsimWarning
+    from grainsim.base.notices import GrainsimWarning
 
     def warn(args):
         warnings.warn("something to know", GrainsimWarning, stacklevel=2)

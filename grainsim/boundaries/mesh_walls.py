@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from ..base.errors import SimulationError
+from ..contact.skin import SkinRule
 from ..contact.triangles import TriangleGrid
-from ..engine.errors import SimulationError
-from ..engine.neighbours import SkinRule
 from ..physics.materials import Material, pair_tables
 from ..physics.triangles import (
     RESULT_COLUMNS,

@@ -10,9 +10,10 @@
   options, defaults and their checks; :mod:`~grainsim.engine.observe` and
   :mod:`~grainsim.engine.observables`: what is measured;
   :mod:`~grainsim.engine.triggers`, :mod:`~grainsim.engine.writers`: outputs during a
-  run; :mod:`~grainsim.engine.threads`: the kernels' thread count.
+  run; :mod:`~grainsim.engine.views`: the façade's read-only views.
 
 The boundaries, sources and sinks plug in from :mod:`grainsim.boundaries`,
-:mod:`grainsim.sources` and :mod:`grainsim.sinks`.  This package imports nothing
-from the GPU code.
+:mod:`grainsim.sources` and :mod:`grainsim.sinks`; what they share with the engine
+(errors, add-on names, warnings, threads, regions) is :mod:`grainsim.base`, below
+all of them.  This package imports nothing from the GPU code.
 """

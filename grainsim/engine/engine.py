@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.errors import SimulationError
 from ..boundaries import BoxWalls, Evaluation, MeshWalls
 from ..contact import find_contacts
 from ..physics.contact_models import MODELS, pair_forces
@@ -38,7 +39,6 @@ from ..physics.materials import sphere_inertia, sphere_mass
 from ..physics.rolling import ROLLING_HISTORY
 from ..sinks import Sinks
 from ..sources import Sources
-from .errors import SimulationError
 from .neighbours import Neighbours, check_pair_list, without_frozen_pairs
 from .options import Options
 from .particles import Particles

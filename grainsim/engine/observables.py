@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.regions import validate_region
+
 __all__ = ["ContactForces", "WallForces", "Stress", "segment_fraction_inside",
            "contact_stress", "kinetic_stress", "validate_region"]
 
@@ -147,32 +149,6 @@ class Stress:
     def pressure(self) -> float:
         """Mean normal stress ``trace(total) / 3`` (Pa), compression positive."""
         return float(np.trace(self.total)) / 3.0
-
-
-def validate_region(region, box_lo: np.ndarray, box_hi: np.ndarray) -> np.ndarray:
-    """``region`` as a (2, 3) float64 ``(lo, hi)``; None gives the box.
-
-    Raises
-    ------
-    ValueError
-        When it is not a pair of finite 3-vectors with ``lo < hi``.
-    """
-    if region is None:
-        return np.array([box_lo, box_hi], dtype=np.float64)
-    try:
-        lo, hi = region
-        lo, hi = np.asarray(lo), np.asarray(hi)
-        if lo.dtype.kind not in "iuf" or hi.dtype.kind not in "iuf":  # no strings, booleans
-            raise TypeError
-        bounds = np.array([lo.astype(np.float64), hi.astype(np.float64)])
-    except (TypeError, ValueError):
-        raise ValueError(f"region must be a pair (lo, hi) of 3-vectors, got {region!r}") from None
-    if bounds.shape != (2, 3) or not np.all(np.isfinite(bounds)):
-        raise ValueError(f"region must be a pair (lo, hi) of finite 3-vectors, got {region!r}")
-    if not np.all(bounds[0] < bounds[1]):
-        raise ValueError(f"region needs lo < hi on every axis, got lo={bounds[0].tolist()} "
-                         f"hi={bounds[1].tolist()}")
-    return bounds
 
 
 def segment_fraction_inside(start: np.ndarray, end: np.ndarray, region: np.ndarray,

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..base.threads import validate_threads
 from ..boundaries.mesh import Mesh
 from ..contact.devices import DEVICES
 from ..contact.find import validate_grid
@@ -32,7 +33,6 @@ from ..physics.timestep import default_time_step
 from ..physics.walls import Box
 from ..sinks.outlets import Outlet
 from ..sources.insertion import Insertion
-from .threads import validate_threads
 
 __all__ = ["DEFAULT_MAX_OVERLAP", "DEFAULT_REORDER_EVERY", "DEFAULT_SKIN_FRACTION", "DEFAULTS",
            "Options", "configuration", "validate_options"]

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import WriterError
+from ..base.errors import WriterError
 from .triggers import Periodic, Trigger
 
 __all__ = ["WriterEntry", "Writers"]

@@ -47,8 +47,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
+from ..base.notices import warn
 from ..boundaries.mesh import Mesh
-from ..engine.notices import warn
 from ..physics.materials import Material
 from ..simulation import Simulation
 from ..sinks.outlets import Outlet
@@ -269,7 +269,7 @@ def _scene_config(text: str, path: Path) -> dict:
     explicit); checking it again turns a damaged or hand-made entry into a
     SceneError here rather than a traceback later.  A ``[[meshes]]`` file
     that is no longer there is not read (the simulation runs the mesh the
-    checkpoint holds): a :class:`~grainsim.engine.notices.GrainsimWarning` says so,
+    checkpoint holds): a :class:`~grainsim.base.notices.GrainsimWarning` says so,
     and that table is left out of the check.
     """
     try:

@@ -55,8 +55,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10 only
     import tomli as tomllib
 
-from ..engine.threads import resolve_threads
-from ..engine.threads import threads as thread_count
+from ..base.threads import resolve_threads
+from ..base.threads import threads as thread_count
 from ..engine.triggers import Periodic
 from ..simulation import PHASES, Simulation
 from .checkpoint import CheckpointWriter, read_checkpoint
@@ -408,7 +408,7 @@ def _scene_threads(threads: int | None, scene: Scene) -> int | None:
     """The thread count a run uses: the argument, else ``run.threads``; 0: all.
 
     More than Numba can use is reduced to that, with a warning
-    (:func:`grainsim.engine.threads.resolve_threads`); a negative count is refused.
+    (:func:`grainsim.base.threads.resolve_threads`); a negative count is refused.
     """
     if threads is None:
         return resolve_threads(scene.config["run"]["threads"], "run.threads")
@@ -440,8 +440,8 @@ def run_scene(scene: str | Path | Scene, *, directory: str | Path | None = None,
         No progress bar, no summary printed.
     threads : int, optional
         Numba threads (overrides ``run.threads``; 0: all).  More than Numba
-        can use (:func:`grainsim.engine.threads.max_threads`) runs on all of them,
-        with a :class:`~grainsim.engine.notices.GrainsimWarning`.
+        can use (:func:`grainsim.base.threads.max_threads`) runs on all of them,
+        with a :class:`~grainsim.base.notices.GrainsimWarning`.
     stop_at : int, optional
         Stop after this step as an interrupt would (checkpoint written).
     stream : file, optional

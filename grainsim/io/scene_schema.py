@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ..base.regions import validate_region
 from ..boundaries.mesh import Mesh
-from ..engine.observables import validate_region
 from ..physics import FACES, Material
 from ..scenes import lattice_shape, lattice_spacing
 from ..sinks.outlets import Outlet

@@ -75,11 +75,11 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from ..base.threads import threads
 from ..contact import find_contacts
 from ..contact.find import validate_grid
 from ..contact.layout import cell_keys
 from ..contact.validation import MAX_MAGNITUDE, validate_particles
-from ..engine.threads import threads
 from ..physics.materials import solid_volume
 from ..physics.walls import FACES, Box
 

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from ..engine.naming import check_word
-from ..engine.observables import validate_region
+from ..base.naming import check_word
+from ..base.regions import validate_region
 from ..physics.walls import FACES
 
 __all__ = ["Outlet", "Removed", "mark_inside"]

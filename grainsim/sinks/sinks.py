@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..engine.naming import unique_name
+from ..base.naming import unique_name
 from .outlets import Outlet, Removed, mark_inside
 
 __all__ = ["Sinks", "OPEN_FACE"]

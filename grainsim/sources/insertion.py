@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from ..base.naming import check_word
+from ..base.regions import validate_region
 from ..contact import find_contacts
 from ..contact.validation import validate_real
-from ..engine.naming import check_word
-from ..engine.observables import validate_region
 from ..packing import DISTRIBUTIONS, random_radii
 from ..physics.materials import sphere_mass
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..engine.naming import unique_name
+from ..base.naming import unique_name
 from .insertion import Insertion
 
 __all__ = ["Sources"]

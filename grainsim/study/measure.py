@@ -16,10 +16,10 @@ import time
 import numba
 import numpy as np
 
+from ..base.threads import resolve_threads
+from ..base.threads import threads as numba_threads
 from ..contact import build_grid, find_contacts
 from ..contact.touch import touching
-from ..engine.threads import resolve_threads
-from ..engine.threads import threads as numba_threads
 from . import engine
 from .cases import Case, GridVariant
 from .placement import placement
@@ -186,9 +186,9 @@ def run_case(case: Case, variants: list[GridVariant], threads: int = 0) -> list[
         The grids; the first is the reference of the contact check.
     threads : int
         Numba threads (0: all; more than the machine's Numba can use: all,
-        with a warning, :func:`grainsim.engine.threads.resolve_threads`); set in the
+        with a warning, :func:`grainsim.base.threads.resolve_threads`); set in the
         calling thread, as Numba's setting is per thread, for the duration of
-        the case (:func:`grainsim.engine.threads.threads`).
+        the case (:func:`grainsim.base.threads.threads`).
 
     Returns
     -------

@@ -46,7 +46,7 @@ def resolve_threads(count, name: str = "threads") -> int | None:
     Numba can use (:func:`max_threads`).  More than that is not an error (a
     scene or sweep written on a larger machine still runs, and results do
     not depend on the count): it is reduced to :func:`max_threads` with a
-    :class:`~grainsim.engine.notices.GrainsimWarning` saying so.
+    :class:`~grainsim.base.notices.GrainsimWarning` saying so.
 
     Parameters
     ----------
@@ -99,7 +99,7 @@ def threads(count: int | None) -> Iterator[int]:
     Examples
     --------
     >>> import numba
-    >>> from grainsim.engine.threads import threads
+    >>> from grainsim.base.threads import threads
     >>> before = numba.get_num_threads()
     >>> with threads(1) as n:
     ...     n, numba.get_num_threads()

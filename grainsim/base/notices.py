@@ -8,7 +8,7 @@ once on standard error as ``grainsim: warning: MESSAGE``.
 Examples
 --------
 >>> import warnings
->>> from grainsim.engine.notices import GrainsimWarning, warn
+>>> from grainsim.base.notices import GrainsimWarning, warn
 >>> with warnings.catch_warnings(record=True) as caught:
 ...     warnings.simplefilter("always")
 ...     warn("using 2 threads")
