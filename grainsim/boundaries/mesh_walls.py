@@ -14,8 +14,9 @@ force evaluation:
    positions and the triangles at their binned positions, with margin
    ``skin``: a particle moves at most ``skin / 2`` and every point of a rigid
    mesh at most ``skin / 2`` before the next rebuild, so every contact until
-   then is in the list.  Springs are carried across rebuilds by the key
-   (stable particle id, global triangle index);
+   then is in the list.  Springs (and the rolling model's history beside
+   them) are carried across rebuilds by the key (stable particle id, global
+   triangle index);
 3. the contact forces (:func:`grainsim.physics.triangles.mesh_contact_forces`),
    added to the walls' per-particle totals.
 
@@ -36,6 +37,7 @@ from ..contact.triangles import TriangleGrid
 from ..engine.errors import SimulationError
 from ..engine.neighbours import SkinRule
 from ..physics.materials import Material, pair_tables
+from ..physics.rolling import ROLLING_HISTORY
 from ..physics.triangles import (
     RESULT_COLUMNS,
     candidate_distances,
@@ -47,14 +49,19 @@ from ..physics.triangles import (
 )
 from .mesh import Mesh
 
-__all__ = ["MeshWalls", "MESH_STATE_ARRAYS"]
+__all__ = ["MeshWalls", "MESH_STATE_ARRAYS", "MESH_ROLLING_KEY"]
 
 #: State-dict arrays of the meshes: name -> (dtype kind, shape); ``C`` candidates,
-#: ``U`` vertices of all meshes.
+#: ``U`` vertices of all meshes, ``H`` rolling-history components.  ``mesh_rolling`` is
+#: written only with meshes and rolling history (H > 0): without it a state's digest is
+#: what it was before mesh rolling existed, and such a state loads (zeros).
 MESH_STATE_ARRAYS = {
     "mesh_contacts": ("i", ("C", 2)), "mesh_springs": ("f", ("C", 3)),
+    "mesh_rolling": ("f", ("C", "H")),
     "mesh_results": ("f", ("C", RESULT_COLUMNS)), "mesh_reference": ("f", ("U", 3)),
 }
+#: The mesh key a state may lack (see :data:`MESH_STATE_ARRAYS`).
+MESH_ROLLING_KEY = "mesh_rolling"
 
 
 class _Geometry:
@@ -101,10 +108,15 @@ class MeshWalls:
     skin : float
     box : Box
         Every mesh vertex must lie in it at ``t = 0``.
+    rolling : int
+        Rolling model code (:mod:`grainsim.physics.rolling`): each contact's
+        history is its tangential spring, then ``ROLLING_HISTORY[rolling]``
+        components.
     """
 
     def __init__(self, meshes: Sequence[Mesh], materials: Sequence[Material],
-                 wall_material: Material | None, model: str, skin: float, box: Any) -> None:
+                 wall_material: Material | None, model: str, skin: float, box: Any,
+                 rolling: int = 0) -> None:
         if isinstance(meshes, Mesh):
             meshes = [meshes]
         try:
@@ -139,6 +151,9 @@ class MeshWalls:
                                  f"{name!r}'s material; it lacks {' and '.join(lacking)}")
         self.skin = float(skin)
         self.skin_rule = SkinRule(skin)
+        self.rolling = int(rolling)
+        #: History components per contact: the spring, then the rolling model's.
+        self.width = 3 + ROLLING_HISTORY[self.rolling]
         self.state_keys = MESH_STATE_ARRAYS
         nv = [len(m.vertices) for m in meshes]
         self.vertex_offset = np.concatenate([[0], np.cumsum(nv)]).astype(np.int64)
@@ -174,7 +189,7 @@ class MeshWalls:
         self._ids_at_build = np.empty(0, np.int64)
         self.cand_start = np.zeros(1, np.int64)
         self.cand_tri = np.empty(0, np.int64)
-        self.history = np.empty((0, 3))
+        self.history = np.empty((0, self.width))
         self.result = np.empty((0, RESULT_COLUMNS))
         self._pending: tuple | None = None
 
@@ -372,7 +387,7 @@ class MeshWalls:
         if len(start) != positions.shape[0] + 1:  # the kernel does not check bounds
             raise RuntimeError("mesh candidate list out of step with the particles")
         c = len(tri)
-        history_out = np.empty((c, 3))
+        history_out = np.empty((c, self.width))
         status = np.empty(c, np.int8)
         result = np.empty((c, RESULT_COLUMNS))
         vel, omega, center = self.motion_arrays(t)
@@ -382,14 +397,15 @@ class MeshWalls:
                             self.tri_mesh, self.edge_active, self.corner_active, vel, omega,
                             center, self.props, dt, update, history_in, history_out, status,
                             result, ev.wall_flag_out, ev.wall_out, ev.force, ev.torque,
-                            ev.ratio)
+                            ev.ratio, self.rolling)
         self._pending = (pairs, reference, ref_geometry, ids_at_build, start, tri, history_out,
                          result)
         ev.timings["meshes"] += _time.perf_counter() - t0
 
     def _carry(self, start: np.ndarray, tri: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        """Springs of the new candidates from the committed list, matched by stable key."""
-        out = np.zeros((len(tri), 3))
+        """History (springs, rolling) of the new candidates from the committed list,
+        matched by stable key."""
+        out = np.zeros((len(tri), self.width))
         old_tri = self.cand_tri
         if len(old_tri) == 0 or len(tri) == 0:
             return out
@@ -511,17 +527,22 @@ class MeshWalls:
 
     # ---- state ----------------------------------------------------------------------
     def state_arrays(self, particles: Any = None) -> dict[str, np.ndarray]:
-        """The mesh keys of a state dict (rows sorted by stable id, then triangle)."""
+        """The mesh keys of a state dict (rows sorted by stable id, then triangle);
+        ``mesh_rolling`` only with meshes and rolling history."""
         owner = np.repeat(self._ids_at_build, np.diff(self.cand_start)) \
             if len(self.cand_tri) else np.empty(0, np.int64)
         order = np.lexsort((self.cand_tri, owner))
-        return {"mesh_contacts": np.ascontiguousarray(
+        out = {"mesh_contacts": np.ascontiguousarray(
                     np.stack([owner[order], self.cand_tri[order]], axis=1).astype(np.int64)
                     .reshape(-1, 2)),
-                "mesh_springs": np.ascontiguousarray(self.history[order]).reshape(-1, 3),
+                "mesh_springs": np.ascontiguousarray(self.history[order][:, :3]).reshape(-1, 3),
                 "mesh_results": np.ascontiguousarray(self.result[order]).reshape(
                     -1, RESULT_COLUMNS),
                 "mesh_reference": self.reference.copy().reshape(-1, 3)}
+        if self.meshes and self.width > 3:
+            out[MESH_ROLLING_KEY] = np.ascontiguousarray(self.history[order][:, 3:]).reshape(
+                -1, self.width - 3)
+        return out
 
     def validate_state(self, arrays: dict[str, np.ndarray], n: int) -> None:
         """Checks of the mesh keys beyond shape and dtype (ValueError naming the key)."""
@@ -552,7 +573,11 @@ class MeshWalls:
         self.cand_start = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=n))]
                                          ).astype(np.int64)
         self.cand_tri = np.ascontiguousarray(contacts[order, 1])
-        self.history = np.ascontiguousarray(arrays["mesh_springs"][order])
+        rolling = arrays.get(MESH_ROLLING_KEY)
+        if rolling is None:
+            rolling = np.zeros((len(contacts), self.width - 3))
+        self.history = np.ascontiguousarray(np.concatenate(
+            [arrays["mesh_springs"], rolling], axis=1)[order])
         self.result = np.ascontiguousarray(arrays["mesh_results"][order])
         self._ids_at_build = ids.copy()
         self.reference = np.ascontiguousarray(arrays["mesh_reference"])

@@ -111,14 +111,11 @@ class Engine:
                                      o.reorder_every, self.timings)
         self.walls = BoxWalls(self.box, p, self.width, self.props, o.rolling)
         self.meshes = MeshWalls(o.meshes, o.materials, o.wall_material, o.model, o.skin,
-                                self.box)
+                                self.box, o.rolling)
         if self.meshes.meshes and self.periodic.any():
             # Mesh contacts are searched without periodic images: refuse, not miss them.
             raise ValueError("meshes in a box with periodic axes are not supported: a "
                              "particle near a periodic face would not meet the mesh through it")
-        if self.meshes.meshes and o.rolling:
-            raise ValueError("rolling resistance is not applied to mesh contacts: use "
-                             "rolling_friction = 0 (or rolling_model='none') with meshes")
         p.listeners.append(self.meshes)
         self.boundaries = (self.walls, self.meshes)
         self.sinks = Sinks(p)

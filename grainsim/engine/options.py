@@ -223,7 +223,14 @@ def validate_options(positions: Any, radii: Any, options: dict[str, Any]) -> Opt
             raise ValueError(f"model={model!r} needs {' and '.join(needed)} on every "
                              f"material; {which} lacks {' and '.join(lacking)}")
     tables = pair_tables(materials, wall_material)
-    roll_code = rolling_code(o["rolling_model"], tables.rolling_friction)
+    # Rolling resistance is on when some mu_r is positive: of a particle pair, a particle
+    # and the walls, or a particle and a mesh of its own material.
+    listed = [o["meshes"]] if isinstance(o["meshes"], Mesh) else o["meshes"]
+    mesh_mu = [pair_tables(materials, m.material).rolling_friction.ravel()
+               for m in (listed if isinstance(listed, (list, tuple)) else ())
+               if isinstance(m, Mesh) and m.material is not None]
+    roll_code = rolling_code(o["rolling_model"],
+                             np.concatenate([tables.rolling_friction.ravel(), *mesh_mu]))
 
     flags = validate_periodic(o["periodic"])
     box = o["box"]

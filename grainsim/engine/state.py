@@ -40,7 +40,11 @@ Particle arrays are in stable-id (input) order, shape (N, ...).  The keys:
   mesh's offset in ``sim.meshes`` order plus its own index), sorted, with
   ``mesh_springs`` (C, 3) float64 (m) and ``mesh_results`` (C, 7) float64
   (force on the particle, contact point, touching) of the candidate
-  particle–triangle contacts; ``mesh_reference`` (U, 3) float64 (m): every
+  particle–triangle contacts; ``mesh_rolling`` (C, H) float64: their rolling
+  history (EPSD2: the last rolling torque, N m), present only with meshes and
+  ``H > 0`` (a state without it loads when there is no rolling history, and
+  one of a simulation without meshes never has it); ``mesh_reference``
+  (U, 3) float64 (m): every
   mesh's vertices where its triangles were last binned (a moving mesh's
   vertices now follow from ``time``, see :class:`grainsim.Mesh`);
 - ``time`` (s), ``step_count``, ``rebuilds``, ``reorders``, ``left``,
@@ -56,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from ..boundaries.mesh_walls import MESH_STATE_ARRAYS
+from ..boundaries.mesh_walls import MESH_ROLLING_KEY, MESH_STATE_ARRAYS
 from ..physics.history import build_pair_list
 from .engine import PHASES
 
@@ -92,8 +96,9 @@ STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PH
 #: Every key of a state dict.
 STATE_KEYS = tuple(STATE_ARRAYS) + STATE_INTEGERS + STATE_FLOATS
 #: Keys a state may lack when it has no rolling history (H = 0): states written
-#: before rolling resistance existed still load.
-ROLLING_KEYS = ("wall_rolling", "pair_rolling")
+#: before rolling resistance existed still load (``mesh_rolling`` is only written
+#: with H > 0 and meshes).
+ROLLING_KEYS = ("wall_rolling", "pair_rolling", MESH_ROLLING_KEY)
 #: State keys of the particles' own arrays -> registry name (stable-id order).
 PARTICLE_KEYS = {"radii": "radii", "types": "types", "active": "active", "positions": "x",
                  "velocities": "v", "angular_velocities": "w", "forces": "f", "torques": "t",
@@ -214,15 +219,19 @@ def validated_state(engine: Any, state: Mapping[str, Any]
         state = {**state, "format": STATE_FORMAT, "images": np.zeros((n, 3), np.int64),
                  "verlet_reference_images": np.zeros((n, 3), np.int64),
                  "pair_shifts": np.zeros((m, 3), np.int64)}
-    if not e.meshes.meshes and not any(k in state for k in MESH_STATE_ARRAYS):
+    rolling = e.width - 3
+    if not e.meshes.meshes and not any(k in state for k in MESH_STATE_ARRAYS
+                                       if k != MESH_ROLLING_KEY):
         # A state of a simulation without meshes (or from before them): no mesh state.
         state = {**state, **{k: np.zeros((0, *shape[1:]),
                                           np.int64 if kind == "i" else np.float64)
-                             for k, (kind, shape) in MESH_STATE_ARRAYS.items()}}
-    rolling = e.width - 3
+                             for k, (kind, shape) in MESH_STATE_ARRAYS.items()
+                             if k != MESH_ROLLING_KEY}}
     extra = [k for b in e.boundaries[2:] for k in b.state_keys]
+    # mesh_rolling is written only with meshes and rolling history (see MESH_STATE_ARRAYS).
     missing = [k for k in (*STATE_KEYS, *extra) if k not in state
-               and not (rolling == 0 and k in ROLLING_KEYS)]
+               and not (rolling == 0 and k in ROLLING_KEYS)
+               and not (k == MESH_ROLLING_KEY and not e.meshes.meshes)]
     if missing:
         raise ValueError(f"state lacks the key {missing[0]!r}")
     table = {**STATE_ARRAYS, **{k: v for b in e.boundaries for k, v in b.state_keys.items()}}
@@ -248,7 +257,7 @@ def validated_state(engine: Any, state: Mapping[str, Any]
     arrays: dict[str, np.ndarray] = {}
     for key, (kind, shape) in table.items():
         if key not in state:  # a rolling key of a state without rolling history (H = 0)
-            arrays[key] = np.zeros(tuple(sizes.get(d, d) for d in shape))
+            arrays[key] = np.zeros(tuple(sizes.get(d, d) for d in shape))  # (or no meshes)
             continue
         value = state[key]
         if not isinstance(value, np.ndarray):

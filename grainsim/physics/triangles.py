@@ -13,11 +13,16 @@ Contact when ``|c - q| < r``; then, exactly as a plane wall
 contact radius ``cr = r - delta / 2`` as lever arm (``r`` for the hooke
 model, as LAMMPS' walls), relative velocity ``v_i - v_wall(q) - arm w_i x en``
 with the wall velocity of a moving mesh at ``q``, torque ``-arm (en x Ft)``,
-no rolling resistance (the engine refuses rolling friction with meshes), the
-same force law
+the same force law
 (:func:`grainsim.physics.contact_models.contact_force`) and a tangential
 spring per (particle, triangle) contact, projected onto the current tangent
-plane every step.
+plane every step.  Rolling resistance (:mod:`grainsim.physics.rolling`) is the
+plane wall's: ``w_r = arm w_i / (r - delta)`` (the particle's spin only, not
+the mesh's, as LIGGGHTS' ``sidata.wr`` of a wall contact), ``R* = r``, the
+mesh material's ``mu_r`` mixed with the particle's, torque ``-M`` on the
+particle; EPSD2's last torque is history beside the spring (columns 3..5 of
+the contact's history), zeroed when the contact ends, carried and handed over
+with it.
 
 One contact on a triangulated surface (``src/surface_mesh_I.h``)
 ----------------------------------------------------------------
@@ -39,15 +44,16 @@ the neighbour owning it, or whose face covers it, gives that contact.
 
 Within the face band two coplanar neighbours can both report a face contact
 (a sphere right above their shared edge or vertex).  LIGGGHTS keeps the
-contact that existed first and copies the spring of a coplanar neighbour to a
-new face contact (``FixContactHistoryMesh::handleContact``,
+contact that existed first and copies the history (spring and rolling
+history) of a coplanar neighbour to a new face contact (``FixContactHistoryMesh::handleContact``,
 ``coplanarContactAlready``, ``checkCoplanarContactHistory`` in
 ``src/fix_contact_history_mesh_I.h``; ``areCoplanarNodeNeighs``: coplanar
 triangles sharing a vertex).  Which contact existed first depends there on
 processing order; here the rule depends on the state only: the face contact
 of the smallest global triangle index wins, a coplanar node-neighbour's face
-contact is dropped, and a new face contact (zero spring) takes the spring of
-the first coplanar node-neighbour that had one at the previous step.  So a
+contact is dropped, and a new face contact (all history zero) takes the
+history (every column: spring, then rolling) of the first coplanar
+node-neighbour that had a non-zero one at the previous step.  So a
 sphere resting or rolling on a triangulated plane feels exactly one contact.
 """
 
@@ -63,7 +69,8 @@ from ..contact.triangle_geometry import (
     triangle_geometry,
     true_distance_sq,
 )
-from .contact_models import HOOKE, contact_force, spring_energy
+from .contact_models import _MUR, HOOKE, contact_force, spring_energy
+from .rolling import ROLL_EPSD2, rolling_torque
 
 __all__ = ["BARY_TOL", "CURVATURE", "FACE", "feature_flags", "triangle_geometry",
            "candidate_distances", "closest_point", "true_distance_sq", "mesh_contact_forces",
@@ -255,8 +262,12 @@ def _coplanar_node_neighbors(a, b, tri_vertex, tri_n):
 
 
 @njit(cache=True, inline="always")
-def _has_spring(history, c):
-    return history[c, 0] != 0.0 or history[c, 1] != 0.0 or history[c, 2] != 0.0
+def _has_history(history, c):
+    """Whether contact ``c`` has some non-zero history component (spring or rolling)."""
+    for k in range(history.shape[1]):
+        if history[c, k] != 0.0:
+            return True
+    return False
 
 
 @njit(cache=True, parallel=True)
@@ -264,7 +275,8 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
                         cand_start, cand_tri, tri_x, tri_n, tri_bary, tri_vertex, tri_mesh,
                         edge_active, corner_active, mesh_velocity, mesh_omega, mesh_center,
                         mesh_props, dt, update, history_in, history_out, status, result,
-                        wall_flag, wall_springs, wall_force, wall_torque, wall_ratio):
+                        wall_flag, wall_springs, wall_force, wall_torque, wall_ratio,
+                        rolling=0):
     """Forces of every candidate (particle, triangle) contact, summed per particle.
 
     Each particle visits its candidates in increasing global triangle index
@@ -294,12 +306,13 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
     mesh_velocity, mesh_omega, mesh_center : (M, 3) float64
         Rigid motion of each mesh now: wall velocity at ``q`` is
         ``velocity + omega x (q - center)``.
-    mesh_props : (M, 6, T_types + 1, T_types) float64
+    mesh_props : (M, 9, T_types + 1, T_types) float64
         Packed property tables per mesh; row ``T_types`` is that mesh's material.
     dt : float
     update : bool
-    history_in, history_out : (C, 3) float64
-        Springs before and after this step.
+    history_in, history_out : (C, 3 + H) float64
+        History before and after this step: the tangential spring (m), then the
+        rolling model's ``H`` components (EPSD2: the last rolling torque, N m).
     status : (C,) int8, out
         0 no contact, 1 face contact, 2 edge or corner contact.
     result : (C, RESULT_COLUMNS) float64, out
@@ -307,9 +320,13 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
         contact; zeros otherwise.
     wall_flag, wall_springs, wall_force, wall_torque, wall_ratio
         The wall pass's per-particle results, updated in place.
+    rolling : int
+        Rolling model code (:mod:`grainsim.physics.rolling`); 0: none.
     """
     n = positions.shape[0]
     wall_row = mesh_props.shape[2] - 1
+    stored = rolling == ROLL_EPSD2
+    width = history_out.shape[1]
     for i in prange(n):
         lo = cand_start[i]
         hi = cand_start[i + 1]
@@ -329,9 +346,8 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
         pz = positions[i, 2]
         for c in range(lo, hi):
             status[c] = 0
-            history_out[c, 0] = 0.0
-            history_out[c, 1] = 0.0
-            history_out[c, 2] = 0.0
+            for k in range(width):
+                history_out[c, k] = 0.0
             for k in range(RESULT_COLUMNS):
                 result[c, k] = 0.0
             if not active[i]:
@@ -347,9 +363,7 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
                 continue
             if not _active_feature(t, feature, edge_active, corner_active):
                 continue
-            h1 = history_in[c, 0]
-            h2 = history_in[c, 1]
-            h3 = history_in[c, 2]
+            h = c  # the row the history is read from
             if feature == FACE:
                 dropped = False
                 for e in range(lo, c):
@@ -359,14 +373,22 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
                         break
                 if dropped:
                     continue
-                if not _has_spring(history_in, c):
+                if not _has_history(history_in, c):
                     for e in range(lo, hi):
-                        if e != c and _has_spring(history_in, e) and \
+                        if e != c and _has_history(history_in, e) and \
                                 _coplanar_node_neighbors(t, cand_tri[e], tri_vertex, tri_n):
-                            h1 = history_in[e, 0]
-                            h2 = history_in[e, 1]
-                            h3 = history_in[e, 2]
+                            h = e
                             break
+            h1 = history_in[h, 0]
+            h2 = history_in[h, 1]
+            h3 = history_in[h, 2]
+            m1 = 0.0
+            m2 = 0.0
+            m3 = 0.0
+            if stored:
+                m1 = history_in[h, 3]
+                m2 = history_in[h, 4]
+                m3 = history_in[h, 5]
             m = tri_mesh[t]
             dist = np.sqrt(dist_sq)
             deltan = radius - dist
@@ -399,7 +421,7 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
             vtr1 = vt1 - (d3 * wr2 - d2 * wr3)
             vtr2 = vt2 - (d1 * wr3 - d3 * wr1)
             vtr3 = vt3 - (d2 * wr1 - d1 * wr2)
-            fn, ft1, ft2, ft3, s1, s2, s3, _, _ = contact_force(
+            fn, ft1, ft2, ft3, s1, s2, s3, kn, kt = contact_force(
                 model, deltan, enx, eny, enz, vn, vtr1, vtr2, vtr3, h1, h2, h3,
                 radius, masses[i], mesh_props[m], wall_row, types[i], dt, update)
             g1 = fn * enx + ft1
@@ -408,15 +430,30 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
             f1 += g1
             f2 += g2
             f3 += g3
-            t1 += -arm * (eny * ft3 - enz * ft2)
-            t2 += -arm * (enz * ft1 - enx * ft3)
-            t3 += -arm * (enx * ft2 - eny * ft1)
+            u1 = -arm * (eny * ft3 - enz * ft2)
+            u2 = -arm * (enz * ft1 - enx * ft3)
+            u3 = -arm * (enx * ft2 - eny * ft1)
+            if rolling:
+                # The plane wall's rolling torque (grainsim.physics.walls.wall_contact).
+                r1, r2, r3, m1, m2, m3 = rolling_torque(
+                    rolling, wr1, wr2, wr3, enx, eny, enz, fn, kn, kt, deltan, radius,
+                    mesh_props[m, _MUR, wall_row, types[i]], dt, update, m1, m2, m3)
+                u1 -= r1
+                u2 -= r2
+                u3 -= r3
+            t1 += u1
+            t2 += u2
+            t3 += u3
             worst = max(worst, deltan / radius)
             touched = True
             status[c] = 1 if feature == FACE else 2
             history_out[c, 0] = s1
             history_out[c, 1] = s2
             history_out[c, 2] = s3
+            if stored:
+                history_out[c, 3] = m1
+                history_out[c, 4] = m2
+                history_out[c, 5] = m3
             result[c, 0] = g1
             result[c, 1] = g2
             result[c, 2] = g3
@@ -429,7 +466,7 @@ def mesh_contact_forces(model, positions, velocities, omegas, radii, masses, typ
         if not wall_flag[i]:
             wall_flag[i] = True
             for w in range(wall_springs.shape[1]):
-                for k in range(3):
+                for k in range(wall_springs.shape[2]):
                     wall_springs[i, w, k] = 0.0
             wall_force[i, 0] = f1
             wall_force[i, 1] = f2
