@@ -86,7 +86,7 @@ def test_rolling_to_rest_on_triangles_is_the_plane_wall(rolling):
     assert mesh.engine.rolling != 0 and mesh.dt == wall.dt
     every = 20
     # While the torque sits at its cap: a = mu_r g / 1.4, a stop near 1.4 v0 / (mu_r g).
-    t_expected = 1.4 * V0 / (MU_R * G)
+    t_expected = 1.4 * math.hypot(V0, 0.3 * V0) / (MU_R * G)
     samples = int(1.2 * t_expected / (mesh.dt * every))
     vx = np.empty((2, samples))
     touched = set()
@@ -106,10 +106,9 @@ def test_rolling_to_rest_on_triangles_is_the_plane_wall(rolling):
     t = mesh.dt * every * np.arange(1, samples + 1)
     t_mesh, t_wall = first_zero(t, vx[0]), first_zero(t, vx[1])
     assert t_mesh == t_wall
-    # Near the estimate (which ignores the settling at release and the spring's build-up).
-    assert abs(t_mesh - t_expected) < 0.06 * t_expected, (t_mesh, t_expected)
+    assert abs(t_mesh - t_expected) < 0.03 * t_expected, (t_mesh, t_expected)
     travelled = mesh.positions[0, 0] - START[0]
-    assert abs(travelled - V0 * t_expected / 2) < 0.05 * V0 * t_expected / 2
+    assert abs(travelled - V0 * t_expected / 2) < 0.03 * V0 * t_expected / 2
     assert len(touched) >= 8, touched  # the rolling torque crossed many edges
     if rolling == "epsd2":
         state = mesh.state_dict()
@@ -341,7 +340,7 @@ def test_rolling_to_rest_on_triangles_as_liggghts(rolling, tmp_path):
     x = np.array([[0.13e-3, 0.21e-3, R]])
     v = np.array([[v0, 0.3 * v0, 0.0]])
     w = np.array([[-0.3 * v0 / R, v0 / R, 0.0]])
-    t_expected = 1.4 * v0 / (MU_R * G)
+    t_expected = 1.4 * math.hypot(v0, 0.3 * v0) / (MU_R * G)
     steps = L_EVERY * int(1.25 * t_expected / (L_DT * L_EVERY))
     liggghts_floor().to_file(tmp_path / "floor.stl", binary=False)
     ref = run_liggghts(tmp_path, x, v, w, mat, rolling, steps)
@@ -365,7 +364,7 @@ def test_rolling_to_rest_on_triangles_as_liggghts(rolling, tmp_path):
                        np.interp(t_ref, t, ref[:, 1]) - x[0, 1])
     d_got = math.hypot(np.interp(t_got, t, got[:, 0]) - x[0, 0],
                        np.interp(t_got, t, got[:, 1]) - x[0, 1])
-    assert abs(d_ref - 1.3 ** 0.5 * v0 * t_expected / 2) < 0.05 * d_ref
+    assert abs(d_ref - math.hypot(v0, 0.3 * v0) * t_expected / 2) < 0.03 * d_ref
     assert len(touched) >= 6, touched  # edges crossed
     print(f"{rolling}: stop time {t_got!r} vs {t_ref!r}, distance {d_got!r} vs {d_ref!r}, "
           f"largest velocity difference {np.abs(got[:, 2:4] - ref[:, 2:4]).max() / v0:.3g} v0")
