@@ -123,29 +123,39 @@ def test_rolling_to_rest_on_triangles_is_the_plane_wall(rolling):
 
 
 def test_rolling_history_is_handed_over_at_coplanar_edges():
-    """Without the handover the EPSD2 torque would restart from 0 at each edge."""
-    from grainsim.physics import triangles
-
-    sim = rolling_sphere("epsd2", True)
+    """A sphere rocking across an edge on the elastic rolling spring (torque below its cap,
+    where the history matters): every crossing hands the EPSD2 torque over to the other
+    triangle, and the motion stays the plane wall's bit for bit (a fresh torque at a
+    crossing would change it)."""
+    v = 1e-4  # amplitude v / sqrt(k_r / (1.4 m R^2)), about 0.03 um: a few um of a cap
+    start = dict(x=1e-3 - 1e-8, y=2.3e-3)  # just before the edge x = 1 mm
+    sims = []
+    for mesh in (True, False):
+        sims.append(grainsim.Simulation.from_arrays(
+            [[start["x"], start["y"], R]], [R], [[v, 0.0, 0.0]], [[0.0, v / R, 0.0]],
+            box=BOX, walls=() if mesh else ("z-",),
+            material=grainsim.Material(**SOFT, rolling_friction=MU_R),
+            meshes=[square_grid(12, 0.0, 0.012)] if mesh else [], rolling_model="epsd2"))
+    sim, wall = sims
     walls = sim.engine.meshes
-    handed = 0
-    last = None
+    switches, last, elastic = 0, None, True
     for _ in range(1500):
-        before = walls.history.copy(), walls.cand_tri.copy(), walls.result[:, 6].copy()
         sim.run(1)
-        now = walls.cand_tri[walls.result[:, 6] == 1.0]
-        if last is not None and now[0] != last:
-            # The new triangle's history came from the old one's: spring and rolling.
-            hist, tri, touch = before
-            old = hist[(tri == last) & (touch == 1.0)][0]
-            new = walls.history[walls.result[:, 6] == 1.0][0]
-            assert np.linalg.norm(old[3:]) > 0.0
-            # One step on from the old torque (capped): close to it, far from a fresh start.
-            assert np.linalg.norm(new[3:] - old[3:]) < 0.05 * np.linalg.norm(old[3:])
-            handed += 1
-        last = now[0]
-    assert handed >= 2
-    assert triangles.CURVATURE < 1.0
+        wall.run(1)
+        np.testing.assert_array_equal(sim.angular_velocities, wall.angular_velocities)
+        np.testing.assert_array_equal(sim.positions, wall.positions)
+        touching = walls.result[:, 6] == 1.0
+        assert np.count_nonzero(touching) == 1
+        now = int(walls.cand_tri[touching][0])
+        switches += last is not None and now != last
+        last = now
+        torque = np.linalg.norm(walls.history[touching][0, 3:])
+        cap = MU_R * R * abs(sim.mesh_forces()["floor"]["force"][2])
+        elastic &= torque < 0.99 * cap
+        np.testing.assert_array_equal(walls.history[touching][0, 3:],
+                                      wall.state_dict()["wall_rolling"][0, 0])
+    assert switches >= 4, switches
+    assert elastic
 
 
 def test_rolling_history_carried_across_rebuilds_and_threads():
