@@ -82,7 +82,8 @@ def test_the_state_is_demanding(reference):
 
 def test_state_dict_layout(reference):
     middle, sim = reference
-    assert set(middle) == set(STATE_KEYS)
+    # mesh_rolling is written only with meshes and rolling history (none here).
+    assert set(middle) == set(STATE_KEYS) - {"mesh_rolling"}
     n, m = sim.n, len(middle["pairs"])
     assert middle["format"] == grainsim.simulation.STATE_FORMAT
     assert middle["positions"].shape == (n, 3) and middle["positions"].dtype == np.float64

@@ -93,7 +93,7 @@ STATE_ARRAYS = {
 STATE_FORMAT_2 = ("images", "verlet_reference_images", "pair_shifts")
 STATE_INTEGERS = ("format", "step_count", "rebuilds", "reorders", "left")
 STATE_FLOATS = ("time", "dt", "skin") + tuple(f"seconds_{phase}" for phase in PHASES)
-#: Every key of a state dict.
+#: Every key of a state dict (``mesh_rolling`` only with meshes and rolling history).
 STATE_KEYS = tuple(STATE_ARRAYS) + STATE_INTEGERS + STATE_FLOATS
 #: Keys a state may lack when it has no rolling history (H = 0): states written
 #: before rolling resistance existed still load (``mesh_rolling`` is only written
