@@ -1,0 +1,468 @@
+"""Silbert et al. (2001) chute flow: Bagnold profile, flat density, flow stopping; LAMMPS alongside.
+
+    python validation/silbert_chute.py [--layers 16] [--cell 10] [--time 60]
+                                       [--angles 22 24 26] [--stop-angle 18]
+                                       [--no-lammps] [--out validation/silbert_chute-out]
+
+A validation, not a unit test (``tests/test_silbert_chute.py`` runs a reduced
+version).  The setup of LAMMPS's ``bench/in.chute`` as the peer deck
+``lammps-chute.in`` builds it, in its reduced units (diameter d = 1, mass 1,
+g = 1, time unit tau = sqrt(d / g)): ``gran/hooke/history`` with
+kn = 2e5, kt = 2/7 kn, gamma_n = 50, no tangential damping (dampflag 0),
+mu = 0.5, dt = 1e-4; a rough base of frozen spheres on a square grid of
+spacing 1.05 jittered by up to 0.2 in x and y; flowing spheres on a simple
+cubic lattice of spacing 1.05 above it; periodic in x and y, open top;
+gravity tilted by theta (x downslope).  The cell is smaller than the deck's
+(42 x 42 x 19 layers) so that the runs fit the 10-minute budget: ``--cell``
+spheres along x and y (10: a 10.5 d x 10.5 d cell) and ``--layers`` layers
+(16: a pile about 14 d deep once it has compacted).  Silbert et al. used
+cells of 20 d x 10 d and depths of 10-40 d.
+
+Runs (two processes side by side, one thread each):
+
+1. ``--angles`` (22, 24, 26 degrees), each from the lattice at rest for
+   ``--time`` tau.  Averages over the last ``--window`` tau (a sample every
+   0.5 tau): the downslope velocity ``vx(z)`` of the flowing spheres in bins
+   of 0.5 d of centre height above the base (the base spheres' centres are
+   at z = 0), and the solid fraction ``phi(z)`` (each sphere's exact volume in
+   each slab of 1 d, base included).  The flow height ``h`` is where ``phi``
+   falls to half its bulk value.  Steady: the mean velocity over the first
+   and the second half of the window differ by the stated "drift".
+2. **Bagnold** (Silbert et al. eq. 6): ``vx(z) = v_s + c (h^{3/2} - (h - z)^{3/2})``
+   fitted by least squares (``v_s`` the slip at the base, ``c`` the
+   amplitude; ``h`` fixed by the density profile) over the bulk,
+   ``2 <= z <= h - 2``; its R^2 is reported (target >= 0.99).  The solid
+   fraction over the bulk bins (1 <= z <= h - 2): mean and largest relative
+   deviation (flat: within a few per cent).
+3. **Stopping** (h_stop): the 22-degree flow, continued at ``--stop-angle``
+   (below the angle of repose theta_r, about 20 degrees in Silbert et al.'s
+   system), must come to rest: the mean velocity after ``--stop-time`` tau.
+4. **LAMMPS** (Debian's ``lmp``, when installed): from the state the
+   24-degree run ends in, LAMMPS and grainsim each run ``--compare-time``
+   tau further (same state, empty shear history in both); the profiles
+   ``vx(z)``, averaged over that stretch, are compared bin by bin over the
+   bulk (2 <= z <= h - 2; tolerance 2 %).  The flow is chaotic (the two
+   codes' trajectories part after a fraction of a tau, from rounding), so
+   the agreement is statistical: it is limited by the averaging.
+
+Silbert, Ertas, Grest, Halsey, Levine and Plimpton, "Granular flow down an
+inclined plane: Bagnold scaling and rheology", Phys. Rev. E 64, 051302 (2001).
+The paper was not available here: its setup is taken from LAMMPS's
+``bench/in.chute`` (written for it) and the reference numbers quoted (steady
+flows between about 20 and 26 degrees, a density independent of depth in
+the bulk, Bagnold's profile) from its abstract and from Silbert et al., Phys.
+Fluids 15, 1 (2003), whose abstract gives the three angles theta_r, theta_m
+and theta_max of the flow/no-flow phase diagram.
+
+Writes ``silbert_chute.csv`` (one row per angle), ``profiles.csv`` (the
+profiles), ``silbert_chute.md`` (the tables) and ``silbert_chute.png`` to
+``--out``; prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+import grainsim
+
+DENSITY = 6.0 / math.pi          # mass 1 for diameter 1 (the deck's 1.9098593)
+KN, GAMMA_N, MU = 2e5, 50.0, 0.5
+DT, SKIN, SPACING, JITTER = 1e-4, 0.1, 1.05, 0.2
+SAMPLE = 0.5                      # tau between samples
+VBIN, PBIN = 0.5, 1.0             # bin widths (d) of the velocity and density profiles
+STOPPED = 1e-3                    # mean |vx| (d / tau) below which a flow is at rest
+
+
+def material() -> grainsim.Material:
+    return grainsim.Material(density=DENSITY, youngs_modulus=1.0, poisson_ratio=0.3,
+                             restitution=0.5, friction=MU, normal_stiffness=KN,
+                             normal_damping=GAMMA_N, tangential_damping=0.0)
+
+
+def initial_state(cell: int, layers: int, seed: int = 4767) -> dict:
+    """Base (frozen, z = 0) and flowing spheres on the deck's lattices, at rest."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(cell) * SPACING
+    bx, by = np.meshgrid(g, g, indexing="ij")
+    base = np.column_stack([bx.ravel(), by.ravel(), np.zeros(cell * cell)])
+    base[:, :2] += rng.uniform(-JITTER, JITTER, (cell * cell, 2))
+    fx, fy, fz = np.meshgrid(g, g, SPACING * (1 + np.arange(layers)), indexing="ij")
+    flow = np.column_stack([fx.ravel(), fy.ravel(), fz.ravel()])
+    x = np.vstack([base, flow])
+    v = np.zeros_like(x)
+    frozen = np.arange(len(x)) < len(base)
+    v[~frozen] = rng.uniform(-0.01, 0.01, (int((~frozen).sum()), 3))
+    return {"x": x, "v": v, "w": np.zeros_like(x), "frozen": frozen,
+            "length": cell * SPACING, "top": SPACING * (layers + 1) + 30.0}
+
+
+def simulation(state: dict, theta: float) -> grainsim.Simulation:
+    t = math.radians(theta)
+    n = len(state["x"])
+    return grainsim.Simulation.from_arrays(
+        state["x"], np.full(n, 0.5), velocities=state["v"], angular_velocities=state["w"],
+        box=((0.0, 0.0, -1.0), (state["length"], state["length"], state["top"])),
+        periodic=("x", "y"), walls=(), material=material(), frozen=state["frozen"],
+        model="hooke", grid="center", skin=SKIN, dt=DT,
+        gravity=(math.sin(t), 0.0, -math.cos(t)), threads=1)
+
+
+def slab_volumes(z: np.ndarray, r: float, edges: np.ndarray) -> np.ndarray:
+    """Volume of spheres (centres ``z``, radius ``r``) in each slab between ``edges``."""
+    lo = np.clip(edges[:-1][None, :] - z[:, None], -r, r)
+    hi = np.clip(edges[1:][None, :] - z[:, None], -r, r)
+
+    def prim(u):
+        return r * r * u - u ** 3 / 3.0
+
+    return math.pi * (prim(hi) - prim(lo)).sum(axis=0)
+
+
+class Profiles:
+    """Accumulates vx(z) and phi(z) over samples."""
+
+    def __init__(self, length: float, zmax: float):
+        self.vedges = np.arange(0.0, zmax + VBIN, VBIN)
+        self.pedges = np.arange(-0.5, zmax + PBIN, PBIN)
+        self.area = length * length
+        self.vsum = np.zeros(len(self.vedges) - 1)
+        self.count = np.zeros(len(self.vedges) - 1)
+        self.vol = np.zeros(len(self.pedges) - 1)
+        self.samples = 0
+
+    def add(self, z: np.ndarray, vx: np.ndarray, z_all: np.ndarray) -> None:
+        k = np.digitize(z, self.vedges) - 1
+        ok = (k >= 0) & (k < len(self.count))
+        np.add.at(self.vsum, k[ok], vx[ok])
+        np.add.at(self.count, k[ok], 1.0)
+        self.vol += slab_volumes(z_all, 0.5, self.pedges)
+        self.samples += 1
+
+    def result(self) -> dict:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            vx = self.vsum / self.count
+        phi = self.vol / (self.samples * self.area * PBIN)
+        return {"zv": 0.5 * (self.vedges[:-1] + self.vedges[1:]), "vx": vx,
+                "per_sample": self.count / max(self.samples, 1),
+                "zp": 0.5 * (self.pedges[:-1] + self.pedges[1:]), "phi": phi}
+
+
+def run_flow(job: dict) -> dict:
+    """One angle: ``time`` tau from ``state``; profiles over the last ``window`` tau."""
+    t0 = time.perf_counter()
+    state = job["state"]
+    sim = simulation(state, job["theta"])
+    frozen = state["frozen"]
+    prof = Profiles(state["length"], state["top"] - 30.0)
+    series = []
+    steps_sample = round(SAMPLE / DT)
+    n_samples = round(job["time"] / SAMPLE)
+    start_avg = n_samples - round(job["window"] / SAMPLE)
+    for k in range(n_samples):
+        sim.run(steps_sample)
+        z, v = sim.positions[:, 2], sim.velocities[:, 0]
+        series.append((sim.time, float(v[~frozen].mean())))
+        if k >= start_avg:
+            prof.add(z[~frozen], v[~frozen], z)
+    out = {"theta": job["theta"], "series": np.array(series), **prof.result(),
+           "seconds": time.perf_counter() - t0, "steps": sim.step_count,
+           "final": {"x": sim.unwrapped_positions.copy(), "v": sim.velocities.copy(),
+                     "w": sim.angular_velocities.copy(), "frozen": frozen,
+                     "length": state["length"], "top": state["top"]}}
+    out["final"]["x"][:, :2] = np.mod(out["final"]["x"][:, :2], state["length"])
+    return out
+
+
+# --------------------------------------------------------------------------- LAMMPS
+
+def write_lammps_data(path: Path, state: dict) -> None:
+    x, v, w, frozen = state["x"], state["v"], state["w"], state["frozen"]
+    lines = ["grainsim chute state", "", f"{len(x)} atoms", "2 atom types", "",
+             f"0.0 {state['length']!r} xlo xhi", f"0.0 {state['length']!r} ylo yhi",
+             f"-1.0 {state['top']!r} zlo zhi", "", "Atoms # sphere", ""]
+    for i in range(len(x)):
+        lines.append(f"{i + 1} {2 if frozen[i] else 1} 1.0 {DENSITY!r} "
+                     + " ".join(repr(float(c)) for c in x[i]))
+    lines += ["", "Velocities", ""]
+    for i in range(len(x)):
+        vi = np.zeros(3) if frozen[i] else v[i]
+        wi = np.zeros(3) if frozen[i] else w[i]
+        lines.append(f"{i + 1} " + " ".join(repr(float(c)) for c in (*vi, *wi)))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def lammps_deck(theta: float, steps: int, every: int) -> str:
+    return f"""units           lj
+atom_style      sphere
+boundary        p p fm
+newton          off
+comm_modify     vel yes
+read_data       state.data
+pair_style      gran/hooke/history {KN} NULL {GAMMA_N} NULL {MU} 0
+pair_coeff      * *
+neighbor        {SKIN} bin
+neigh_modify    every 1 delay 0 check yes
+timestep        {DT}
+group           bottom type 2
+group           active subtract all bottom
+neigh_modify    exclude group bottom bottom
+fix             1 all gravity 1.0 chute {theta}
+fix             2 bottom freeze
+fix             3 active nve/sphere
+dump            d all custom {every} traj.dump id type z vx
+dump_modify     d sort id format float %.10g
+thermo          {every * 10}
+run             {steps}
+"""
+
+
+def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
+    """LAMMPS from ``state`` for ``seconds`` tau; the same profiles as grainsim's."""
+    t0 = time.perf_counter()
+    every = round(SAMPLE / DT)
+    steps = round(seconds / SAMPLE) * every
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        write_lammps_data(folder / "state.data", state)
+        (folder / "in.deck").write_text(lammps_deck(theta, steps, every))
+        done = subprocess.run(["lmp", "-in", "in.deck", "-log", "log.lammps", "-screen", "none"],
+                              cwd=folder, capture_output=True, text=True)
+        if done.returncode != 0:
+            log = (folder / "log.lammps").read_text() if (folder / "log.lammps").exists() else ""
+            raise RuntimeError(f"LAMMPS failed: {done.stdout[-2000:]}{done.stderr[-2000:]}"
+                               f"{log[-2000:]}")
+        text = (folder / "traj.dump").read_text().split("ITEM: TIMESTEP")
+    prof = Profiles(state["length"], state["top"] - 30.0)
+    for block in text[1:]:
+        lines = block.strip().splitlines()
+        if int(lines[0]) == 0:
+            continue                          # the initial state: grainsim samples after steps
+        k = next(i for i, line in enumerate(lines) if line.startswith("ITEM: ATOMS")) + 1
+        rows = np.array([line.split() for line in lines[k:]], dtype=np.float64)
+        flowing = rows[:, 1] == 1
+        prof.add(rows[flowing, 2], rows[flowing, 3], rows[:, 2])
+    return {**prof.result(), "seconds": time.perf_counter() - t0}
+
+
+def compare_job(job: dict) -> dict:
+    """grainsim and LAMMPS from the same state for the same time."""
+    g = run_flow({"state": job["state"], "theta": job["theta"], "time": job["time"],
+                  "window": job["time"]})
+    lam = run_lammps_window(job["state"], job["theta"], job["time"]) if job["lammps"] else None
+    stop = run_flow({"state": job["stop_state"], "theta": job["stop_angle"],
+                     "time": job["stop_time"], "window": min(5.0, job["stop_time"])})
+    return {"grainsim": g, "lammps": lam, "stop": stop}
+
+
+# --------------------------------------------------------------------------- analysis
+
+def surface_height(res: dict) -> float:
+    """Where phi falls to half its bulk value (linear interpolation), d above the base."""
+    zp, phi = res["zp"], res["phi"]
+    bulk = float(np.median(phi[(zp > 1.0) & (phi > 0.3)]))
+    k = int(np.nonzero((zp > 1.0) & (phi < 0.5 * bulk))[0][0])
+    z0, z1, p0, p1 = zp[k - 1], zp[k], phi[k - 1], phi[k]
+    return float(z0 + (0.5 * bulk - p0) * (z1 - z0) / (p1 - p0))
+
+
+def bagnold_fit(res: dict, h: float) -> dict:
+    zv, vx = res["zv"], res["vx"]
+    bulk = (zv >= 2.0) & (zv <= h - 2.0) & np.isfinite(vx)
+    z = zv[bulk]
+    basis = np.column_stack([np.ones_like(z), h ** 1.5 - (h - z) ** 1.5])
+    coef, *_ = np.linalg.lstsq(basis, vx[bulk], rcond=None)
+    model = basis @ coef
+    r2 = 1.0 - np.sum((vx[bulk] - model) ** 2) / np.sum((vx[bulk] - vx[bulk].mean()) ** 2)
+    return {"slip": float(coef[0]), "c": float(coef[1]), "r2": float(r2), "bins": int(bulk.sum())}
+
+
+def density_flatness(res: dict, h: float) -> dict:
+    zp, phi = res["zp"], res["phi"]
+    bulk = (zp >= 1.0) & (zp <= h - 2.0)
+    mean = float(phi[bulk].mean())
+    return {"phi": mean, "phi_dev": float(np.abs(phi[bulk] / mean - 1.0).max()),
+            "bins": int(bulk.sum())}
+
+
+def drift(res: dict, window: float) -> float:
+    t, v = res["series"].T
+    tail = t > t[-1] - window
+    half = tail & (t > t[-1] - window / 2)
+    first = tail & ~half
+    return float(v[half].mean() / v[first].mean() - 1.0)
+
+
+def profile_difference(a: dict, b: dict, h: float) -> dict:
+    """Differences of two vx(z) over the bulk bins (2 <= z <= h - 2).
+
+    ``worst``, ``mean``: largest and mean of ``|va / vb - 1|`` per bin;
+    ``of_surface``: largest ``|va - vb|`` over the largest velocity.
+    """
+    ok = (a["zv"] >= 2.0) & (a["zv"] <= h - 2.0) & np.isfinite(a["vx"]) & np.isfinite(b["vx"])
+    rel = np.abs(a["vx"][ok] / b["vx"][ok] - 1.0)
+    return {"worst": float(rel.max()), "mean": float(rel.mean()), "bins": int(ok.sum()),
+            "of_surface": float(np.abs(a["vx"][ok] - b["vx"][ok]).max()
+                                / np.abs(b["vx"][ok]).max()),
+            "mean_vx_grainsim": float(np.nansum(a["vx"] * a["per_sample"]) / a["per_sample"].sum()),
+            "mean_vx_lammps": float(np.nansum(b["vx"] * b["per_sample"]) / b["per_sample"].sum())}
+
+
+def analyse(res: dict, window: float) -> dict:
+    h = surface_height(res)
+    t, v = res["series"].T
+    return {"theta": res["theta"], "h": h, "mean_vx": float(v[t > t[-1] - window].mean()),
+            "drift": drift(res, window), **bagnold_fit(res, h),
+            **density_flatness(res, h), "seconds": res["seconds"]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cell", type=int, default=10, help="spheres along x and y")
+    parser.add_argument("--layers", type=int, default=16)
+    parser.add_argument("--angles", type=float, nargs="+", default=[22.0, 24.0, 26.0])
+    parser.add_argument("--time", type=float, default=60.0, help="tau per angle")
+    parser.add_argument("--window", type=float, default=20.0, help="tau averaged")
+    parser.add_argument("--compare-angle", type=float, default=24.0)
+    parser.add_argument("--compare-time", type=float, default=10.0)
+    parser.add_argument("--stop-angle", type=float, default=18.0)
+    parser.add_argument("--stop-time", type=float, default=30.0)
+    parser.add_argument("--no-lammps", action="store_true")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("validation/silbert_chute-out"))
+    a = parser.parse_args()
+    lammps = not a.no_lammps and shutil.which("lmp") is not None
+    if not a.no_lammps and not lammps:
+        print("lmp not found: the LAMMPS comparison is skipped", file=sys.stderr)
+    a.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    state = initial_state(a.cell, a.layers)
+    print(f"{int(state['frozen'].sum())} frozen base spheres, {int((~state['frozen']).sum())} "
+          f"flowing; cell {state['length']:.2f} d x {state['length']:.2f} d; {a.workers} workers")
+    first = sorted(a.angles, key=lambda th: (th != a.compare_angle, th != min(a.angles)))
+    results = {}
+    with ProcessPoolExecutor(a.workers) as pool:
+        futures = {th: pool.submit(run_flow, {"state": state, "theta": th, "time": a.time,
+                                              "window": a.window}) for th in first}
+        need = {a.compare_angle, min(a.angles)}
+        for th in need:
+            results[th] = futures[th].result()
+        comp = pool.submit(compare_job, {
+            "state": results[a.compare_angle]["final"], "theta": a.compare_angle,
+            "time": a.compare_time, "lammps": lammps,
+            "stop_state": results[min(a.angles)]["final"], "stop_angle": a.stop_angle,
+            "stop_time": a.stop_time})
+        for th in first:
+            results[th] = futures[th].result()
+        comp = comp.result()
+    rows = [analyse(results[th], a.window) for th in sorted(a.angles)]
+    stop = comp["stop"]
+    t_stop, v_stop = stop["series"].T
+    stop_row = {"theta": a.stop_angle, "start_vx": float(results[min(a.angles)]["series"][-1, 1]),
+                "final_vx": float(v_stop[-1]), "time": a.stop_time,
+                "stopped": bool(abs(v_stop[-1]) < STOPPED)}
+    lines = ["| theta (deg) | h (d) | mean vx | drift over window | Bagnold R^2 | bins | slip | "
+             "c | phi (bulk) | phi max dev | run (s) |", "|" + "---|" * 11]
+    for r in rows:
+        lines.append(f"| {r['theta']:g} | {r['h']:.2f} | {r['mean_vx']:.3f} | {r['drift']:+.2%} | "
+                     f"{r['r2']:.4f} | {r['bins']} | {r['slip']:.3f} | {r['c']:.4f} | "
+                     f"{r['phi']:.3f} | {r['phi_dev']:.1%} | {r['seconds']:.0f} |")
+    lines += ["", f"Stopping: the {min(a.angles):g}-degree flow (mean vx "
+              f"{stop_row['start_vx']:.3f}) continued at {a.stop_angle:g} degrees for "
+              f"{a.stop_time:g} tau: mean vx {stop_row['final_vx']:.2e} "
+              f"({'at rest' if stop_row['stopped'] else 'still moving'})."]
+    cmp_row = None
+    if comp["lammps"] is not None:
+        h = surface_height(comp["grainsim"])
+        cmp_row = profile_difference(comp["grainsim"], comp["lammps"], h)
+        lines += ["", f"LAMMPS at {a.compare_angle:g} degrees, {a.compare_time:g} tau from the "
+                  f"same state: mean vx {cmp_row['mean_vx_grainsim']:.4f} (grainsim), "
+                  f"{cmp_row['mean_vx_lammps']:.4f} (LAMMPS); vx(z) over the "
+                  f"{cmp_row['bins']} bulk bins (2 <= z <= h - 2 = {h - 2:.1f}) within "
+                  f"{cmp_row['worst']:.2%} bin by bin (mean {cmp_row['mean']:.2%}), largest "
+                  f"difference {cmp_row['of_surface']:.2%} of the largest velocity; LAMMPS "
+                  f"took {comp['lammps']['seconds']:.0f} s, grainsim "
+                  f"{comp['grainsim']['seconds']:.0f} s."]
+    lines += ["", f"Total {time.perf_counter() - t0:.0f} s."]
+    table = "\n".join(lines)
+    print(table)
+    (a.out / "silbert_chute.md").write_text(table + "\n")
+    with open(a.out / "silbert_chute.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    with open(a.out / "profiles.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["run", "theta", "z", "vx", "spheres_per_sample"])
+        for th in sorted(a.angles):
+            r = results[th]
+            for z, v, n in zip(r["zv"], r["vx"], r["per_sample"]):
+                if n > 0:
+                    writer.writerow(["grainsim", th, f"{z:g}", f"{v:.6g}", f"{n:.2f}"])
+        for name in ("grainsim", "lammps"):
+            r = comp[name]
+            if r is None:
+                continue
+            for z, v, n in zip(r["zv"], r["vx"], r["per_sample"]):
+                if n > 0:
+                    writer.writerow([f"{name}-compare", a.compare_angle, f"{z:g}", f"{v:.6g}",
+                                     f"{n:.2f}"])
+    plot(a, results, rows, comp)
+    print(f"wrote {a.out}/silbert_chute.md, .csv, profiles.csv, silbert_chute.png")
+
+
+def plot(a, results, rows, comp) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2, ax3, ax4) = plt.subplots(1, 4, figsize=(16, 4.2))
+    for r in rows:
+        res = results[r["theta"]]
+        ok = res["per_sample"] > 0
+        line, = ax1.plot(res["vx"][ok], res["zv"][ok], "o", ms=3, label=f"{r['theta']:g} deg")
+        z = np.linspace(0.0, r["h"], 100)
+        ax1.plot(r["slip"] + r["c"] * (r["h"] ** 1.5 - (r["h"] - z) ** 1.5), z, "-",
+                 color=line.get_color(), lw=1)
+        ax2.plot(res["phi"], res["zp"], "o-", ms=3, color=line.get_color())
+        t, v = res["series"].T
+        ax3.plot(t, v, color=line.get_color())
+    ax1.set_xlabel("vx (d / tau)")
+    ax1.set_ylabel("z above the base (d)")
+    ax1.set_title("velocity; lines: Bagnold fit")
+    ax1.legend()
+    ax2.set_xlabel("solid fraction")
+    ax2.set_title("packing fraction")
+    ax2.set_xlim(0.0, 0.7)
+    stop = comp["stop"]
+    t, v = stop["series"].T
+    ax3.plot(t, v, "k--", label=f"{a.stop_angle:g} deg (from {min(a.angles):g})")
+    ax3.set_xlabel("time (tau)")
+    ax3.set_ylabel("mean vx (d / tau)")
+    ax3.set_title("mean flow velocity")
+    ax3.legend()
+    if comp["lammps"] is not None:
+        for name, style in (("grainsim", "o"), ("lammps", "x")):
+            r = comp[name]
+            ok = r["per_sample"] > 0
+            ax4.plot(r["vx"][ok], r["zv"][ok], style, ms=4, label=name)
+        ax4.legend()
+    ax4.set_xlabel("vx (d / tau)")
+    ax4.set_title(f"{a.compare_angle:g} deg, {a.compare_time:g} tau from one state")
+    fig.tight_layout()
+    fig.savefig(a.out / "silbert_chute.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
