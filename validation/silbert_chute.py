@@ -31,7 +31,11 @@ Runs (two processes side by side, one thread each):
 2. **Bagnold** (Silbert et al. eq. 6): ``vx(z) = v_s + c (h^{3/2} - (h - z)^{3/2})``
    fitted by least squares (``v_s`` the slip at the base, ``c`` the
    amplitude; ``h`` fixed by the density profile) over the bulk,
-   ``2 <= z <= h - 2``; its R^2 is reported (target >= 0.99).  The solid
+   ``2 <= z <= h - 2``; its R^2 is reported (target >= 0.99).  R^2 alone
+   discriminates little (a straight line fits a Bagnold profile over these
+   bins with R^2 ~ 0.99 too), so the script also gives the exponent ``a`` of
+   ``v_s + c (h^a - (h - z)^a)`` that fits best (Bagnold: 1.5) and the R^2
+   of a straight line.  The solid
    fraction over the bulk bins (1 <= z <= h - 2): mean and largest relative
    deviation (flat: within a few per cent).
 3. **Stopping** (h_stop): the 22-degree flow, continued at ``--stop-angle``
@@ -277,14 +281,30 @@ def surface_height(res: dict) -> float:
 
 
 def bagnold_fit(res: dict, h: float) -> dict:
+    """Bagnold's profile fitted over the bulk; and the best exponent, for comparison.
+
+    ``slip``, ``c``, ``r2``: ``v_s + c (h^1.5 - (h - z)^1.5)`` by least
+    squares; ``exponent``: the ``a`` of ``v_s + c (h^a - (h - z)^a)`` that fits
+    best (a grid of 0.01 over 0.5-3; 1.5 is Bagnold, 1 a linear profile);
+    ``r2_linear``: the R^2 of a straight line over the same bins.
+    """
     zv, vx = res["zv"], res["vx"]
     bulk = (zv >= 2.0) & (zv <= h - 2.0) & np.isfinite(vx)
-    z = zv[bulk]
-    basis = np.column_stack([np.ones_like(z), h ** 1.5 - (h - z) ** 1.5])
-    coef, *_ = np.linalg.lstsq(basis, vx[bulk], rcond=None)
-    model = basis @ coef
-    r2 = 1.0 - np.sum((vx[bulk] - model) ** 2) / np.sum((vx[bulk] - vx[bulk].mean()) ** 2)
-    return {"slip": float(coef[0]), "c": float(coef[1]), "r2": float(r2), "bins": int(bulk.sum())}
+    z, v = zv[bulk], vx[bulk]
+    total = np.sum((v - v.mean()) ** 2)
+
+    def fit(exponent):
+        basis = np.column_stack([np.ones_like(z), h ** exponent - (h - z) ** exponent])
+        coef, *_ = np.linalg.lstsq(basis, v, rcond=None)
+        return coef, 1.0 - np.sum((v - basis @ coef) ** 2) / total
+
+    coef, r2 = fit(1.5)
+    exponents = np.arange(0.5, 3.0001, 0.01)
+    best = exponents[int(np.argmax([fit(e)[1] for e in exponents]))]
+    line = np.polyfit(z, v, 1)
+    r2_linear = 1.0 - np.sum((v - np.polyval(line, z)) ** 2) / total
+    return {"slip": float(coef[0]), "c": float(coef[1]), "r2": float(r2), "bins": int(bulk.sum()),
+            "exponent": float(best), "r2_linear": float(r2_linear)}
 
 
 def density_flatness(res: dict, h: float) -> dict:
@@ -372,10 +392,12 @@ def main() -> None:
                 "final_vx": float(v_stop[-1]), "time": a.stop_time,
                 "stopped": bool(abs(v_stop[-1]) < STOPPED)}
     lines = ["| theta (deg) | h (d) | mean vx | drift over window | Bagnold R^2 | bins | slip | "
-             "c | phi (bulk) | phi max dev | run (s) |", "|" + "---|" * 11]
+             "c | best exponent | linear R^2 | phi (bulk) | phi max dev | run (s) |",
+             "|" + "---|" * 13]
     for r in rows:
         lines.append(f"| {r['theta']:g} | {r['h']:.2f} | {r['mean_vx']:.3f} | {r['drift']:+.2%} | "
                      f"{r['r2']:.4f} | {r['bins']} | {r['slip']:.3f} | {r['c']:.4f} | "
+                     f"{r['exponent']:.2f} | {r['r2_linear']:.4f} | "
                      f"{r['phi']:.3f} | {r['phi_dev']:.1%} | {r['seconds']:.0f} |")
     lines += ["", f"Stopping: the {min(a.angles):g}-degree flow (mean vx "
               f"{stop_row['start_vx']:.3f}) continued at {a.stop_angle:g} degrees for "

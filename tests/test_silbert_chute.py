@@ -1,0 +1,96 @@
+"""Silbert's chute (``validation/silbert_chute.py``), reduced: the measurements and a short flow.
+
+The full validation runs 60 tau per angle; here the pieces it rests on are
+checked quickly: the exact slab volumes behind the packing fraction, the
+Bagnold fit and the surface height on profiles with known answers, a small
+pile that flows at 26 degrees and comes to rest at 10 degrees, and
+(with LAMMPS installed) the same short flow in LAMMPS, sphere for sphere.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peers import NEEDS_LAMMPS  # noqa: E402
+
+spec = importlib.util.spec_from_file_location(
+    "silbert_chute", Path(__file__).resolve().parent.parent / "validation" / "silbert_chute.py")
+chute = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(chute)
+
+
+def test_slab_volumes_are_exact():
+    rng = np.random.default_rng(0)
+    z = rng.uniform(0.0, 5.0, 50)
+    edges = np.linspace(-1.0, 6.0, 15)
+    v = chute.slab_volumes(z, 0.5, edges)
+    assert v.sum() == pytest.approx(50 * math.pi / 6.0, rel=1e-12)
+    # one sphere cut through its centre: half in each slab
+    assert chute.slab_volumes(np.array([1.0]), 0.5, np.array([0.0, 1.0, 2.0])) == \
+        pytest.approx([math.pi / 12.0] * 2, rel=1e-12)
+
+
+def synthetic(h=12.0, c=0.07, slip=0.1, phi=0.56):
+    zv = np.arange(0.25, 20.0, 0.5)
+    vx = np.where(zv < h, slip + c * (h ** 1.5 - np.clip(h - zv, 0.0, None) ** 1.5), np.nan)
+    zp = np.arange(0.0, 20.0, 1.0)
+    ph = np.where(zp < h, phi, 0.0)
+    ph[(zp > h - 1) & (zp < h)] = 0.45 * phi
+    return {"zv": zv, "vx": vx, "zp": zp, "phi": ph, "per_sample": np.isfinite(vx) * 50.0}
+
+
+def test_bagnold_fit_and_surface_on_known_profiles():
+    res = synthetic()
+    h = chute.surface_height(res)
+    assert 10.0 < h < 12.0
+    fit = chute.bagnold_fit(res, 12.0)
+    assert fit["r2"] == pytest.approx(1.0, abs=1e-12)
+    assert fit["c"] == pytest.approx(0.07, rel=1e-10)
+    assert fit["slip"] == pytest.approx(0.1, rel=1e-10)
+    assert fit["exponent"] == pytest.approx(1.5, abs=0.005)
+    # a linear profile (the slow regime near theta_r): R^2 alone barely tells, the exponent does
+    lin = chute.bagnold_fit(dict(res, vx=0.2 * res["zv"]), 12.0)
+    assert lin["exponent"] == pytest.approx(1.0, abs=0.005) and lin["r2_linear"] == 1.0
+    assert fit["r2_linear"] < 1.0 and lin["r2"] < 1.0
+    flat = chute.density_flatness(res, 12.0)
+    assert flat["phi"] == pytest.approx(0.56) and flat["phi_dev"] < 1e-12
+
+
+def short_flow(theta, seconds, state=None):
+    state = state or chute.initial_state(5, 6)
+    return chute.run_flow({"state": state, "theta": theta, "time": seconds,
+                           "window": min(seconds, 1.0)})
+
+
+def test_small_pile_flows_then_stops_below_repose():
+    flowing = short_flow(26.0, 3.0)
+    t, v = flowing["series"].T
+    assert v[-1] > 0.3 and v[-1] > v[len(v) // 2]        # accelerating down the slope
+    stopped = short_flow(10.0, 5.0, flowing["final"])
+    assert abs(stopped["series"][-1, 1]) < chute.STOPPED
+    phi = flowing["phi"][(flowing["zp"] >= 1.0) & (flowing["zp"] <= 3.0)]
+    assert np.all((phi > 0.45) & (phi < 0.65))
+
+
+@NEEDS_LAMMPS
+def test_lammps_runs_the_same_flow():
+    """1,000 steps from a flowing state: LAMMPS's profile equals grainsim's before chaos acts."""
+    state = short_flow(24.0, 1.0)["final"]
+    saved = chute.SAMPLE
+    chute.SAMPLE = 0.1
+    try:
+        g = chute.run_flow({"state": state, "theta": 24.0, "time": 0.1, "window": 0.1})
+        lam = chute.run_lammps_window(state, 24.0, 0.1)
+    finally:
+        chute.SAMPLE = saved
+    ok = g["per_sample"] > 0
+    assert np.array_equal(ok, lam["per_sample"] > 0)
+    np.testing.assert_allclose(g["vx"][ok], lam["vx"][ok], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(g["phi"], lam["phi"], rtol=1e-6, atol=1e-9)
