@@ -55,6 +55,7 @@ import argparse
 import csv
 import math
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -85,13 +86,28 @@ def column(side: float, height: float, seed: int = 1) -> tuple[np.ndarray, np.nd
 
 
 def settle(side: float, height: float, wall_friction: float, seconds: float,
-           threads: int) -> grainsim.Simulation:
+           threads: int, floor_speed: float = 0.0) -> grainsim.Simulation:
+    """The poured column settled for ``seconds`` tau.
+
+    ``floor_speed`` 0: on the box floor (``z-``).  Otherwise on a floor mesh
+    (``"floor"``, a square plate of the wall material at z = 1) that sinks at
+    ``floor_speed`` d/tau from the start, so that the column slides down the
+    walls and their friction is mobilised (Janssen's assumption).
+    """
     x, r = column(side, height)
+    lift = 0.0 if floor_speed == 0.0 else 1.0
+    x = x + np.array([0.0, 0.0, lift])
     top = float((x[:, 2] + r).max()) + 5.0
+    meshes = []
+    if floor_speed:
+        plate = grainsim.Mesh([[0.0, 0.0, lift], [side, 0.0, lift], [side, side, lift],
+                               [0.0, side, lift]], [[0, 1, 2], [0, 2, 3]],
+                              material=material(wall_friction), name="floor")
+        meshes.append(plate.translating((0.0, 0.0, -floor_speed)))
     sim = grainsim.Simulation.from_arrays(
         x, r, box=((0.0, 0.0, 0.0), (side, side, top)), walls=("x-", "x+", "y-", "y+", "z-"),
         material=material(MU), wall_material=material(wall_friction), model="hooke",
-        skin=SKIN, dt=DT, gravity=(0.0, 0.0, -G), threads=threads)
+        skin=SKIN, dt=DT, gravity=(0.0, 0.0, -G), threads=threads, meshes=meshes)
     sim.run(round(seconds / DT))
     return sim
 
@@ -100,39 +116,73 @@ def janssen(z, lam, z0, rho_g):
     return rho_g * lam * (1.0 - np.exp(-(z - z0) / lam))
 
 
-def measure(sim: grainsim.Simulation, side: float, mu_w: float) -> dict:
+def snapshot(sim: grainsim.Simulation, side: float) -> dict:
+    """Slices (2 d, the whole section, from the floor up) and wall forces at one state."""
     x, r, m = sim.positions, sim.radii, sim.masses
     surface = float(np.sort(x[:, 2] + r)[-20:].mean())
-    edges = np.arange(0.0, surface, SLICE)
-    rows = []
+    meshes = sim.mesh_forces()
+    floor = float(sim.mesh_vertices("floor")[:, 2].mean()) if "floor" in meshes else 0.0
+    edges = np.arange(floor, surface, SLICE)
+    szz, sh, dens = [], [], []
     for lo, hi in zip(edges[:-1], edges[1:]):
         s = sim.stress(region=((0.0, 0.0, lo), (side, side, hi))).total
         inside = (x[:, 2] >= lo) & (x[:, 2] < hi)
-        rows.append({"z_lo": lo, "z_hi": hi, "depth": surface - 0.5 * (lo + hi),
-                     "sigma_zz": float(s[2, 2]), "sigma_h": float(0.5 * (s[0, 0] + s[1, 1])),
-                     "density": float(m[inside].sum() / (side * side * SLICE))})
-    depth = np.array([row["depth"] for row in rows])
-    szz = np.array([row["sigma_zz"] for row in rows])
-    sh = np.array([row["sigma_h"] for row in rows])
-    dens = np.array([row["density"] for row in rows])
-    fit = (depth >= SLICE) & (np.array([row["z_lo"] for row in rows]) >= 4.0)
+        szz.append(float(s[2, 2]))
+        sh.append(float(0.5 * (s[0, 0] + s[1, 1])))
+        dens.append(float(m[inside].sum() / (side * side * SLICE)))
+    walls = sim.wall_forces()
+    fz = {name: float(f[2]) for name, f in zip(walls.walls, walls.force)}
+    return {"height": surface - floor, "depth": surface - 0.5 * (edges[:-1] + edges[1:]),
+            "above_floor": edges[:-1] - floor, "sigma_zz": np.array(szz),
+            "sigma_h": np.array(sh), "density": np.array(dens),
+            "side_walls": -sum(v for k, v in fz.items() if k != "z-"),
+            "base": -fz["z-"] - sum(float(f["force"][2]) for f in meshes.values()),
+            "kinetic": sim.energy()["kinetic"] / len(m)}
+
+
+def measure(snaps: list[dict], weight: float, side: float, mu_w: float) -> dict:
+    """Averages of the snapshots (slices counted by their height above the floor); the fit."""
+    k = min(len(s["depth"]) for s in snaps)
+
+    def mean(key):
+        return np.mean([s[key][:k] for s in snaps], axis=0)
+
+    depth, above = mean("depth"), snaps[-1]["above_floor"][:k]
+    szz, sh, dens = mean("sigma_zz"), mean("sigma_h"), mean("density")
+    fit = (depth >= SLICE) & (above >= 4.0)
     rho_b = float(dens[fit].mean())
     (lam, z0), _ = curve_fit(lambda z, lam, z0: janssen(z, lam, z0, rho_b * G),
                              depth[fit], szz[fit], p0=(side, 0.0))
     model = janssen(depth[fit], lam, z0, rho_b * G)
     r2 = 1.0 - np.sum((szz[fit] - model) ** 2) / np.sum((szz[fit] - szz[fit].mean()) ** 2)
-    walls = sim.wall_forces()
-    fz = {name: float(f[2]) for name, f in zip(walls.walls, walls.force)}
-    weight = float(m.sum() * G)
-    side_walls = -sum(v for k, v in fz.items() if k != "z-")
-    base = -fz["z-"]
-    ke = sim.energy()["kinetic"]
-    return {"rows": rows, "surface": surface, "rho_b": rho_b, "phi_b": rho_b / DENSITY,
-            "lambda": float(lam), "z0": float(z0), "r2": float(r2),
+    side_walls = float(np.mean([s["side_walls"] for s in snaps]))
+    base = float(np.mean([s["base"] for s in snaps]))
+    each = [(s["side_walls"] + s["base"]) / weight - 1.0 for s in snaps]
+    return {"depth": depth, "sigma_zz": szz, "sigma_h": sh, "density": dens, "fit": fit,
+            "height": float(np.mean([s["height"] for s in snaps])), "rho_b": rho_b,
+            "phi_b": rho_b / DENSITY, "lambda": float(lam), "z0": float(z0), "r2": float(r2),
             "K": side / (4.0 * mu_w * lam), "ratio": float(np.median(sh[fit] / szz[fit])),
             "weight": weight, "side_walls": side_walls, "base": base,
-            "balance": (side_walls + base) / weight - 1.0, "kinetic_per_particle": ke / len(m),
-            "n": len(m), "fit": fit, "mu_w": mu_w}
+            "balance": (side_walls + base) / weight - 1.0,
+            "balance_worst": float(max(each, key=abs)),
+            "kinetic_per_particle": float(np.mean([s["kinetic"] for s in snaps])),
+            "snapshots": len(snaps), "mu_w": mu_w}
+
+
+def run_case(job: dict) -> dict:
+    """Settle, then average ``samples`` snapshots ``every`` tau apart."""
+    t0 = time.perf_counter()
+    sim = settle(job["side"], job["height"], job["wall_friction"], job["settle"], 1,
+                 job["floor_speed"])
+    snaps = [snapshot(sim, job["side"])]
+    for _ in range(job["samples"] - 1):
+        sim.run(round(job["every"] / DT))
+        snaps.append(snapshot(sim, job["side"]))
+    res = measure(snaps, float(sim.masses.sum() * G), job["side"],
+                  0.5 * (MU + job["wall_friction"]))
+    res.update(n=len(sim.radii), floor_speed=job["floor_speed"],
+               seconds=time.perf_counter() - t0, cpu_seconds=time.process_time())
+    return res
 
 
 def main() -> None:
@@ -141,68 +191,76 @@ def main() -> None:
     parser.add_argument("--height", type=float, default=32.0, help="column height (d)")
     parser.add_argument("--wall-friction", type=float, default=0.5,
                         help="wall material's friction (mixed with 0.5 as the mean)")
-    parser.add_argument("--settle", type=float, default=12.0, help="tau")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--settle", type=float, default=12.0, help="tau before averaging")
+    parser.add_argument("--samples", type=int, default=13, help="snapshots averaged")
+    parser.add_argument("--every", type=float, default=0.5, help="tau between snapshots")
+    parser.add_argument("--floor-speed", type=float, default=0.01,
+                        help="d/tau, the sinking floor's speed")
     parser.add_argument("--out", type=Path, default=Path("validation/janssen-out"))
     a = parser.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sim = settle(a.side, a.height, a.wall_friction, a.settle, a.threads)
+    jobs = [{"side": a.side, "height": a.height, "wall_friction": a.wall_friction,
+             "settle": a.settle, "samples": a.samples, "every": a.every, "floor_speed": speed}
+            for speed in (0.0, a.floor_speed)]
+    with ProcessPoolExecutor(2) as pool:
+        results = list(pool.map(run_case, jobs))
     mu_w = 0.5 * (MU + a.wall_friction)
-    res = measure(sim, a.side, mu_w)
-    seconds = time.perf_counter() - t0
-    text = "\n".join([
-        f"{res['n']} spheres, square silo D = {a.side:g} d, column {res['surface']:.1f} d high, "
-        f"mu = {MU}, mu_w = {mu_w:g}, settled {a.settle:g} tau ({seconds:.0f} s)",
-        "",
-        "| quantity | value |", "|---|---|",
-        f"| bulk solid fraction | {res['phi_b']:.3f} |",
-        f"| lambda fitted (d) | {res['lambda']:.2f} |",
-        f"| surface offset z0 (d) | {res['z0']:.2f} |",
-        f"| fit R^2 | {res['r2']:.4f} |",
-        f"| K = D / (4 mu_w lambda) | {res['K']:.3f} |",
-        f"| sigma_h / sigma_zz (median over the fitted slices) | {res['ratio']:.3f} |",
-        f"| saturation stress rho_b g lambda | {res['rho_b'] * G * res['lambda']:.2f} |",
-        f"| weight sum m g | {res['weight']:.1f} |",
-        f"| carried by the side walls (friction) | {res['side_walls']:.1f} "
-        f"({res['side_walls'] / res['weight']:.1%}) |",
-        f"| carried by the floor | {res['base']:.1f} ({res['base'] / res['weight']:.1%}) |",
-        f"| (walls + floor) / weight - 1 | {res['balance']:+.2e} |",
-        f"| kinetic energy per sphere (m g d) | {res['kinetic_per_particle']:.1e} |",
-    ])
+    names = ["poured, static floor", f"floor sinking at {a.floor_speed:g} d/tau"]
+    rows = [("spheres", "{n}"), ("column height (d)", "{height:.1f}"),
+            ("bulk solid fraction", "{phi_b:.3f}"), ("lambda fitted (d)", "{lambda:.2f}"),
+            ("surface offset z0 (d)", "{z0:.2f}"), ("fit R^2", "{r2:.4f}"),
+            ("K = D / (4 mu_w lambda)", "{K:.3f}"),
+            ("sigma_h / sigma_zz (median, fitted slices)", "{ratio:.3f}"),
+            ("weight sum m g", "{weight:.1f}"), ("side walls (friction)", "{side_walls:.1f}"),
+            ("floor", "{base:.1f}"), ("(walls + floor) / weight - 1, mean", "{balance:+.2e}"),
+            ("(walls + floor) / weight - 1, worst snapshot", "{balance_worst:+.2e}"),
+            ("kinetic energy per sphere (m g d)", "{kinetic_per_particle:.1e}"),
+            ("run (s wall / s CPU)", "{seconds:.0f} / {cpu_seconds:.0f}")]
+    lines = [f"Square silo D = {a.side:g} d, mu = {MU}, mu_w = {mu_w:g}; settled {a.settle:g} "
+             f"tau, then {a.samples} snapshots {a.every:g} tau apart averaged.", "",
+             "| quantity | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for label, fmt in rows:
+        lines.append(f"| {label} | " + " | ".join(fmt.format(**r) for r in results) + " |")
+    for name, r in zip(names, results):
+        lines.append(f"\n{name}: the side walls carry {r['side_walls'] / r['weight']:.1%} of "
+                     f"the weight, the floor {r['base'] / r['weight']:.1%}.")
+    lines.append(f"\nTotal {time.perf_counter() - t0:.0f} s.")
+    text = "\n".join(lines)
     print(text)
     (a.out / "janssen.md").write_text(text + "\n")
     with open(a.out / "janssen.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(res["rows"][0]) + ["fitted"])
-        writer.writeheader()
-        for row, used in zip(res["rows"], res["fit"]):
-            writer.writerow({**row, "fitted": bool(used)})
-    plot(a, res)
+        writer = csv.writer(handle)
+        writer.writerow(["case", "depth", "sigma_zz", "sigma_h", "bulk_density", "fitted"])
+        for name, r in zip(names, results):
+            for row in zip(r["depth"], r["sigma_zz"], r["sigma_h"], r["density"], r["fit"]):
+                writer.writerow([name, *(f"{v:.6g}" for v in row[:4]), bool(row[4])])
+    plot(a, names, results)
     print(f"wrote {a.out}/janssen.md, janssen.csv, janssen.png")
 
 
-def plot(a, res) -> None:
+def plot(a, names, results) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    depth = np.array([row["depth"] for row in res["rows"]])
-    szz = np.array([row["sigma_zz"] for row in res["rows"]])
-    sh = np.array([row["sigma_h"] for row in res["rows"]])
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(szz, depth, "o", label="sigma_zz, sim.stress(slice)")
-    ax.plot(sh, depth, "s", mfc="none", label="(sigma_xx + sigma_yy) / 2")
-    z = np.linspace(res["z0"], depth.max(), 100)
-    ax.plot(janssen(z, res["lambda"], res["z0"], res["rho_b"] * G), z, "-",
-            label=f"Janssen, lambda = {res['lambda']:.1f} d, K = {res['K']:.2f}")
-    ax.plot(res["rho_b"] * G * (z - res["z0"]), z, ":", color="0.5", label="hydrostatic")
-    ax.set_xlim(0.0, 1.3 * szz.max())
-    ax.invert_yaxis()
-    ax.set_xlabel("stress (m g / d^2)")
-    ax.set_ylabel("depth below the surface (d)")
-    ax.set_title(f"Square silo D = {a.side:g} d, mu_w = {res['mu_w']:g}")
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(1, len(results), figsize=(11, 4.5), sharey=True)
+    for ax, name, res in zip(axes, names, results):
+        depth, szz = res["depth"], res["sigma_zz"]
+        ax.plot(szz, depth, "o", label="sigma_zz, sim.stress(slice)")
+        ax.plot(res["sigma_h"], depth, "s", mfc="none", label="(sigma_xx + sigma_yy) / 2")
+        z = np.linspace(res["z0"], depth.max(), 100)
+        ax.plot(janssen(z, res["lambda"], res["z0"], res["rho_b"] * G), z, "-",
+                label=f"Janssen, lambda = {res['lambda']:.1f} d, K = {res['K']:.2f}")
+        ax.plot(res["rho_b"] * G * (z - res["z0"]), z, ":", color="0.5", label="hydrostatic")
+        ax.set_xlim(0.0, 1.3 * szz.max())
+        ax.set_xlabel("stress (m g / d^2)")
+        ax.set_title(name)
+        ax.legend(fontsize=8)
+    axes[0].invert_yaxis()
+    axes[0].set_ylabel("depth below the surface (d)")
+    fig.suptitle(f"Square silo D = {a.side:g} d, mu_w = {results[0]['mu_w']:g}")
     fig.tight_layout()
     fig.savefig(a.out / "janssen.png", dpi=110)
 
