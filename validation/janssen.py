@@ -1,7 +1,8 @@
 """Janssen's silo: vertical stress against depth in a poured column with frictional walls.
 
     python validation/janssen.py [--side 8] [--height 32] [--wall-friction 0.5]
-                                 [--settle 12] [--out validation/janssen-out]
+                                 [--settle 12] [--samples 13] [--every 0.5]
+                                 [--floor-speed 0.01] [--out validation/janssen-out]
 
 A validation, not a unit test (``tests/test_janssen.py`` runs a reduced
 version).  Reduced units and contact law of Silbert et al.'s chute (and of
@@ -11,20 +12,28 @@ gamma_n = 50, gamma_t = 0, mu = 0.5, dt = 1e-4.  Radii are uniform in
 [0.45, 0.55] (a little polydispersity, so that the column does not
 crystallise against the flat walls; Landry et al. used one size).
 
-A square silo of side ``--side`` d (box walls x-, x+, y-, y+ and the floor z-;
-open top) is filled by :func:`grainsim.packing.poured_packing` (spheres
-dropped one at a time, each rolling to rest: a loose random packing) to about
-``--height`` d, then settles under gravity for ``--settle`` tau.  The walls
-are of a material with friction ``--wall-friction``; grainsim mixes the
-particle and wall coefficients as their mean, so the wall friction
-``mu_w = (0.5 + wall_friction) / 2``.
+A square silo of side ``--side`` d (box walls x-, x+, y-, y+; open top) is
+filled by :func:`grainsim.packing.poured_packing` (spheres dropped one at a
+time, each rolling to rest: a loose random packing) to about ``--height`` d
+and settles under gravity for ``--settle`` tau; then ``--samples``
+snapshots ``--every`` tau apart are averaged.  The walls are of a material
+with friction ``--wall-friction``; grainsim mixes the particle and wall
+coefficients as their mean, so ``mu_w = (0.5 + wall_friction) / 2``.  Two
+cases, run side by side (two processes):
 
-Measured at the end, all from the public API:
+- *poured, static floor*: the column stands on the box floor (``z-``);
+- *floor sinking*: it stands on a floor mesh (a square plate at z = 1) that
+  sinks at ``--floor-speed`` d/tau from the start, so that the column slides
+  down the walls and their friction is mobilised, as Janssen assumes.
+
+Measured, all from the public API:
 
 - ``sim.stress(region=slice)``: the Love–Weber stress averaged over
   horizontal slices of 2 d spanning the whole section; sigma_zz and the mean
   horizontal stress (sigma_xx + sigma_yy) / 2 against the depth below the
-  free surface (the mean top of the 20 highest spheres).
+  free surface (the mean top of the 20 highest spheres).  ``sim.stress``
+  does not count mesh contacts, so the slice on the floor mesh is low; the
+  fit leaves out the 4 d above the floor.
 - Janssen (1895; as in Nedderman, Statics and Kinematics of Granular
   Materials, 1992, ch. 3, and Landry et al. eq. 2):
   ``sigma_zz(z) = rho_b g lambda (1 - exp(-(z - z0) / lambda))`` with
@@ -34,11 +43,12 @@ Measured at the end, all from the public API:
   offset ``z0`` are fitted by least squares, over slices whose centre is at
   least 2 d below the surface and 4 d above the floor.  Reported:
   ``K = D / (4 mu_w lambda)``, and for comparison the stress ratio
-  ``sigma_xx / sigma_zz`` measured in the same slices (Janssen's K is the
-  ratio at the wall; the slice average is over the whole section).
-- The weight check: ``sim.wall_forces()`` (every wall's force; the side
-  walls carry the weight by friction, the floor the rest) against the
-  weight ``sum m g``, within 1 %.
+  ``sigma_h / sigma_zz`` measured in the same slices (Janssen's K is the
+  ratio at the wall, with the wall friction at its Coulomb limit).
+- The weight check: ``sim.wall_forces()`` and ``sim.mesh_forces()`` (the
+  side walls carry weight by friction, the floor the rest) against the
+  weight ``sum m g``, within 1 % (mean over the snapshots; the worst single
+  snapshot is reported too).
 
 Landry, Grest, Silbert and Plimpton, "Confined granular packings: structure,
 stress, and forces", Phys. Rev. E 67, 041303 (2003).  The paper was not
