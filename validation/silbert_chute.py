@@ -83,6 +83,7 @@ import grainsim
 DENSITY = 6.0 / math.pi          # mass 1 for diameter 1 (the deck's 1.9098593)
 KN, GAMMA_N, MU = 2e5, 50.0, 0.5
 DT, SKIN, SPACING, JITTER = 1e-4, 0.1, 1.05, 0.2
+BASE_SETTLE, BASE_CUT = 3.0, 2.0  # rough base: tau of collapse, height (d) frozen below
 SAMPLE = 0.5                      # tau between samples
 VBIN, PBIN = 0.5, 1.0             # bin widths (d) of the velocity and density profiles
 STOPPED = 1e-3                    # mean |vx| (d / tau) below which a flow is at rest
@@ -94,21 +95,47 @@ def material() -> grainsim.Material:
                              normal_damping=GAMMA_N, tangential_damping=0.0)
 
 
-def initial_state(cell: int, layers: int, seed: int = 4767) -> dict:
-    """Base (frozen, z = 0) and flowing spheres on the deck's lattices, at rest."""
+def initial_state(cell: int, layers: int, seed: int = 4767, rough: bool = True) -> dict:
+    """Frozen base and flowing spheres on the deck's lattice above it, at rest.
+
+    ``rough=False``: the deck's base, one square grid (spacing 1.05, jitter
+    0.2) at z = 0.  ``rough=True`` (the default, closer to Silbert et al.'s
+    base, a frozen slice of a random packing): spheres on the lattice collapse
+    onto that grid for ``BASE_SETTLE`` tau under vertical gravity, and those
+    whose centres end below z = ``BASE_CUT`` are frozen with the grid.  In both
+    cases ``layers`` lattice layers of flowing spheres (spacing 1.05) are then
+    put above the base; ``z0``, the mean centre height of the base's top
+    spheres (those above ``BASE_CUT - 1``), is the origin of every profile.
+    """
     rng = np.random.default_rng(seed)
     g = np.arange(cell) * SPACING
     bx, by = np.meshgrid(g, g, indexing="ij")
     base = np.column_stack([bx.ravel(), by.ravel(), np.zeros(cell * cell)])
     base[:, :2] += rng.uniform(-JITTER, JITTER, (cell * cell, 2))
-    fx, fy, fz = np.meshgrid(g, g, SPACING * (1 + np.arange(layers)), indexing="ij")
+    z0 = 0.0
+    if rough:
+        fx, fy, fz = np.meshgrid(g, g, SPACING * (1 + np.arange(4)), indexing="ij")
+        pile = np.column_stack([fx.ravel(), fy.ravel(), fz.ravel()])
+        x = np.vstack([base, pile])
+        frozen = np.arange(len(x)) < len(base)
+        v = np.zeros_like(x)
+        v[~frozen] = rng.uniform(-0.1, 0.1, (int((~frozen).sum()), 3))
+        sim = simulation({"x": x, "v": v, "w": np.zeros_like(x), "frozen": frozen,
+                          "length": cell * SPACING, "top": 40.0}, 0.0)
+        sim.run(round(BASE_SETTLE / DT))
+        xs = sim.positions
+        keep = frozen | (xs[:, 2] < BASE_CUT)
+        base = xs[keep]
+        z0 = float(base[base[:, 2] > BASE_CUT - 1.0, 2].mean())
+    top = float(base[:, 2].max())
+    fx, fy, fz = np.meshgrid(g, g, top + SPACING * (1 + np.arange(layers)), indexing="ij")
     flow = np.column_stack([fx.ravel(), fy.ravel(), fz.ravel()])
     x = np.vstack([base, flow])
     v = np.zeros_like(x)
     frozen = np.arange(len(x)) < len(base)
     v[~frozen] = rng.uniform(-0.01, 0.01, (int((~frozen).sum()), 3))
-    return {"x": x, "v": v, "w": np.zeros_like(x), "frozen": frozen,
-            "length": cell * SPACING, "top": SPACING * (layers + 1) + 30.0}
+    return {"x": x, "v": v, "w": np.zeros_like(x), "frozen": frozen, "z0": z0,
+            "length": cell * SPACING, "top": top + SPACING * (layers + 1) + 30.0}
 
 
 def simulation(state: dict, theta: float) -> grainsim.Simulation:
@@ -168,21 +195,22 @@ def run_flow(job: dict) -> dict:
     state = job["state"]
     sim = simulation(state, job["theta"])
     frozen = state["frozen"]
-    prof = Profiles(state["length"], state["top"] - 30.0)
+    z0 = state.get("z0", 0.0)
+    prof = Profiles(state["length"], state["top"] - 30.0 - z0)
     series = []
     steps_sample = round(SAMPLE / DT)
     n_samples = round(job["time"] / SAMPLE)
     start_avg = n_samples - round(job["window"] / SAMPLE)
     for k in range(n_samples):
         sim.run(steps_sample)
-        z, v = sim.positions[:, 2], sim.velocities[:, 0]
+        z, v = sim.positions[:, 2] - z0, sim.velocities[:, 0]
         series.append((sim.time, float(v[~frozen].mean())))
         if k >= start_avg:
             prof.add(z[~frozen], v[~frozen], z)
     out = {"theta": job["theta"], "series": np.array(series), **prof.result(),
            "seconds": time.perf_counter() - t0, "steps": sim.step_count,
            "final": {"x": sim.unwrapped_positions.copy(), "v": sim.velocities.copy(),
-                     "w": sim.angular_velocities.copy(), "frozen": frozen,
+                     "w": sim.angular_velocities.copy(), "frozen": frozen, "z0": z0,
                      "length": state["length"], "top": state["top"]}}
     out["final"]["x"][:, :2] = np.mod(out["final"]["x"][:, :2], state["length"])
     return out
@@ -247,7 +275,8 @@ def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
             raise RuntimeError(f"LAMMPS failed: {done.stdout[-2000:]}{done.stderr[-2000:]}"
                                f"{log[-2000:]}")
         text = (folder / "traj.dump").read_text().split("ITEM: TIMESTEP")
-    prof = Profiles(state["length"], state["top"] - 30.0)
+    z0 = state.get("z0", 0.0)
+    prof = Profiles(state["length"], state["top"] - 30.0 - z0)
     for block in text[1:]:
         lines = block.strip().splitlines()
         if int(lines[0]) == 0:
@@ -255,7 +284,7 @@ def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
         k = next(i for i, line in enumerate(lines) if line.startswith("ITEM: ATOMS")) + 1
         rows = np.array([line.split() for line in lines[k:]], dtype=np.float64)
         flowing = rows[:, 1] == 1
-        prof.add(rows[flowing, 2], rows[flowing, 3], rows[:, 2])
+        prof.add(rows[flowing, 2] - z0, rows[flowing, 3], rows[:, 2] - z0)
     return {**prof.result(), "seconds": time.perf_counter() - t0}
 
 
@@ -357,6 +386,8 @@ def main() -> None:
     parser.add_argument("--compare-time", type=float, default=10.0)
     parser.add_argument("--stop-angle", type=float, default=18.0)
     parser.add_argument("--stop-time", type=float, default=30.0)
+    parser.add_argument("--base", choices=("rough", "grid"), default="rough",
+                        help="rough: the grid with a frozen random layer on it; grid: the deck's")
     parser.add_argument("--no-lammps", action="store_true")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("validation/silbert_chute-out"))
@@ -366,12 +397,14 @@ def main() -> None:
         print("lmp not found: the LAMMPS comparison is skipped", file=sys.stderr)
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    state = initial_state(a.cell, a.layers)
-    print(f"{int(state['frozen'].sum())} frozen base spheres, {int((~state['frozen']).sum())} "
-          f"flowing; cell {state['length']:.2f} d x {state['length']:.2f} d; {a.workers} workers")
     first = sorted(a.angles, key=lambda th: (th != a.compare_angle, th != min(a.angles)))
     results = {}
     with ProcessPoolExecutor(a.workers) as pool:
+        # built in a worker: the parent runs no simulation before the pool forks
+        state = pool.submit(initial_state, a.cell, a.layers, rough=a.base == "rough").result()
+        print(f"{int(state['frozen'].sum())} frozen base spheres ({a.base}, top at z0 = "
+              f"{state['z0']:.2f}), {int((~state['frozen']).sum())} flowing; cell "
+              f"{state['length']:.2f} d x {state['length']:.2f} d; {a.workers} workers")
         futures = {th: pool.submit(run_flow, {"state": state, "theta": th, "time": a.time,
                                               "window": a.window}) for th in first}
         need = {a.compare_angle, min(a.angles)}
