@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peers import NEEDS_LAMMPS  # noqa: E402
+from peers import NEEDS_LAMMPS
 
 spec = importlib.util.spec_from_file_location(
     "silbert_chute", Path(__file__).resolve().parent.parent / "validation" / "silbert_chute.py")
