@@ -2,17 +2,22 @@
 
     python validation/silbert_chute.py [--layers 16] [--cell 10] [--time 60]
                                        [--angles 22 24 26] [--stop-angle 18]
-                                       [--no-lammps] [--out validation/silbert_chute-out]
+                                       [--base rough|grid] [--no-lammps]
+                                       [--out validation/silbert_chute-out]
 
 A validation, not a unit test (``tests/test_silbert_chute.py`` runs a reduced
 version).  The setup of LAMMPS's ``bench/in.chute`` as the peer deck
 ``lammps-chute.in`` builds it, in its reduced units (diameter d = 1, mass 1,
 g = 1, time unit tau = sqrt(d / g)): ``gran/hooke/history`` with
 kn = 2e5, kt = 2/7 kn, gamma_n = 50, no tangential damping (dampflag 0),
-mu = 0.5, dt = 1e-4; a rough base of frozen spheres on a square grid of
-spacing 1.05 jittered by up to 0.2 in x and y; flowing spheres on a simple
-cubic lattice of spacing 1.05 above it; periodic in x and y, open top;
-gravity tilted by theta (x downslope).  The cell is smaller than the deck's
+mu = 0.5, dt = 1e-4; a base of frozen spheres on a square grid of spacing
+1.05 jittered by up to 0.2 in x and y; flowing spheres on a simple cubic
+lattice of spacing 1.05 above it; periodic in x and y, open top; gravity
+tilted by theta (x downslope).  ``--base rough`` (the default) makes the base
+closer to Silbert et al.'s (a frozen slice of a random packing): spheres
+collapse onto the grid for 3 tau and those below z = 2 are frozen with it;
+``--base grid`` keeps the deck's grid alone (too smooth: the flows slip on
+it, see ``docs/guides/validation.rst``).  The cell is smaller than the deck's
 (42 x 42 x 19 layers) so that the runs fit the 10-minute budget: ``--cell``
 spheres along x and y (10: a 10.5 d x 10.5 d cell) and ``--layers`` layers
 (16: a pile about 14 d deep once it has compacted).  Silbert et al. used
