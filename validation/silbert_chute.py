@@ -33,7 +33,7 @@ Runs (two processes side by side, one thread each):
    each slab of 1 d, base included).  The flow height ``h`` is where ``phi``
    falls to half its bulk value.  Steady: the mean velocity over the first
    and the second half of the window differ by the stated "drift".
-2. **Bagnold** (Silbert et al. eq. 6): ``vx(z) = v_s + c (h^{3/2} - (h - z)^{3/2})``
+2. **Bagnold**: ``vx(z) = v_s + c (h^{3/2} - (h - z)^{3/2})``
    fitted by least squares (``v_s`` the slip at the base, ``c`` the
    amplitude; ``h`` fixed by the density profile) over the bulk,
    ``2 <= z <= h - 2``; its R^2 is reported (target >= 0.99).  R^2 alone
