@@ -35,7 +35,7 @@ Measured, all from the public API:
   does not count mesh contacts, so the slice on the floor mesh is low; the
   fit leaves out the 4 d above the floor.
 - Janssen (1895; as in Nedderman, Statics and Kinematics of Granular
-  Materials, 1992, ch. 3,):
+  Materials, 1992, ch. 3):
   ``sigma_zz(z) = rho_b g lambda (1 - exp(-(z - z0) / lambda))`` with
   ``lambda = D / (4 mu_w K)`` (``D / 4`` is the hydraulic radius, area over
   perimeter, of a square of side D as of a circle of diameter D).  ``rho_b``
