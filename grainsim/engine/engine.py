@@ -124,6 +124,9 @@ class Engine:
         self.sources = Sources()
         for insertion in o.insertions:  # batches run once the state is complete
             self.sources.attach(insertion, owner, self.densities, self.box)
+        #: Whether some particle is frozen: set here once, as the frozen mask never
+        #: changes (inserted particles move; a loaded state must have the same mask).
+        self.any_frozen = bool(o.frozen.any())
         self.stepper: Any = None
         #: Whether the host's copy of the state is behind the device's (``device="cuda"``).
         self.host_stale = False
@@ -184,15 +187,10 @@ class Engine:
             self._observed[name] = compute()
         return self._observed[name]
 
-    @property
-    def any_frozen(self) -> bool:
-        """Whether some particle is frozen (the registry's ``frozen``: the one record)."""
-        return bool(self.particles["frozen"].any())
-
     def pair_masses(self, masses: np.ndarray, frozen: np.ndarray) -> np.ndarray:
         """Masses as the pair kernel sees them: infinite for frozen particles (``m*`` of a
         contact with one is the other's mass, as LAMMPS' and LIGGGHTS' ``fix freeze``)."""
-        if not frozen.any():
+        if not self.any_frozen:
             return masses
         return np.where(frozen, np.inf, masses)
 

@@ -111,6 +111,7 @@ class Particles:
         #: Objects keeping per-particle structures outside the registry (a mesh's
         #: candidate list): ``particles_grown(old, new)`` is called after every growth.
         self.listeners: list[Any] = []
+        self._names: dict[tuple[str, ...], tuple[str, ...]] = {}
 
     # ---- registration ------------------------------------------------------------
     def register(self, name: str, trailing: tuple[int, ...] = (), dtype: Any = np.float64,
@@ -159,11 +160,17 @@ class Particles:
         self.arrays[name] = array
         if role == "state":
             self.spares[name] = np.empty(shape, dtype)
+        self._names.clear()
         return array
 
     def names(self, *roles: str) -> tuple[str, ...]:
-        """Registered names with one of ``roles`` (every name without any)."""
-        return tuple(k for k, f in self.fields.items() if not roles or f.role in roles)
+        """Registered names with one of ``roles`` (every name without any); cached, as
+        the step asks every time."""
+        found = self._names.get(roles)
+        if found is None:
+            found = self._names[roles] = tuple(
+                k for k, f in self.fields.items() if not roles or f.role in roles)
+        return found
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.arrays[name]
@@ -187,10 +194,11 @@ class Particles:
         The replaced arrays of ``"state"`` fields become their spare buffers
         (the next step writes them: swapped, never copied).
         """
+        arrays, spares = self.arrays, self.spares
         for name, value in new.items():
-            if self.fields[name].role == "state":
-                self.spares[name] = self.arrays[name]
-            self.arrays[name] = value
+            if name in spares:  # a "state" field: double buffered
+                spares[name] = arrays[name]
+            arrays[name] = value
 
     def grow(self, n: int) -> slice:
         """Extend every array (and spare) to ``n`` rows; returns the slice of new rows.
