@@ -119,6 +119,29 @@ def print_final_state(n: int, quantities: Sequence[str] = VELOCITY_AND_SPIN) -> 
     return variables + prints
 
 
+def deck_header(neighbor: float) -> str:
+    """The opening lines every LIGGGHTS deck of the tests shares: granular atoms from
+    ``data.in`` in SI units, fixed boundaries, a neighbour skin ``neighbor`` (m) checked
+    every step."""
+    return f"""atom_style granular
+atom_modify map array
+boundary f f f
+newton off
+communicate single vel yes
+units si
+hard_particles yes
+read_data data.in
+neighbor {neighbor!r} bin
+neigh_modify delay 0 every 1 check yes
+"""
+
+
+def sampled_rows(stdout: str) -> list[list[float]]:
+    """The numbers of every ``S ...`` line a deck's ``fix print`` wrote."""
+    return [[float(p) for p in line.split()[1:]] for line in stdout.splitlines()
+            if line.startswith("S ")]
+
+
 def run_deck(binary: str, workdir: Path, deck: str, timeout: float = 300.0) -> str:
     """Write ``deck.in`` in ``workdir``, run ``binary`` on it there; its standard output."""
     (workdir / "deck.in").write_text(deck)
@@ -152,17 +175,8 @@ def run_liggghts_impacts(workdir: Path, x, v, w, radius: float, lo, hi, mat, dt:
     """
     n = len(x)
     write_spheres(workdir / "data.in", x, v, w, radius, mat.density, lo, hi)
-    deck = f"""atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-hard_particles yes
-read_data data.in
-neighbor {0.2 * radius!r} bin
-neigh_modify delay 0 every 1 check yes
-{liggghts_hertz_materials(mat)}pair_style gran model hertz tangential history
+    head = deck_header(0.2 * radius) + liggghts_hertz_materials(mat)
+    deck = f"""{head}pair_style gran model hertz tangential history
 pair_coeff * *
 timestep {dt!r}
 fix zw1 all wall/gran model hertz tangential history primitive type 1 zplane 0.0

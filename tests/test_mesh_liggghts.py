@@ -21,6 +21,7 @@ import numpy as np
 from peers import (
     LIGGGHTS,
     NEEDS_LIGGGHTS,
+    deck_header,
     final_state,
     liggghts_hertz_materials,
     print_final_state,
@@ -103,17 +104,8 @@ def run_liggghts(workdir: Path, x, v, w, lo, hi):
     n = len(x)
     write_spheres(workdir / "data.in", x, v, w, R, MAT.density, lo, hi)
     _, centre = plate_mesh()
-    deck = f"""atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-hard_particles yes
-read_data data.in
-neighbor {0.2 * R!r} bin
-neigh_modify delay 0 every 1 check yes
-{liggghts_hertz_materials(MAT)}pair_style gran model hertz tangential history
+    head = deck_header(0.2 * R) + liggghts_hertz_materials(MAT)
+    deck = f"""{head}pair_style gran model hertz tangential history
 pair_coeff * *
 timestep {DT!r}
 fix cad all mesh/surface file cad.stl type 1

@@ -26,9 +26,11 @@ import pytest
 from peers import (
     LIGGGHTS,
     NEEDS_LIGGGHTS,
+    deck_header,
     liggghts_hertz_materials,
     run_deck,
     sample_variables,
+    sampled_rows,
     write_spheres,
 )
 
@@ -312,17 +314,8 @@ def run_liggghts(workdir: Path, x, v, w, mat, rolling: str, steps: int) -> np.nd
     """Samples (S, 5) of x, y, vx, vy, wy every L_EVERY steps on the STL floor."""
     write_spheres(workdir / "data.in", x, v, w, R, mat.density, L_LO, L_HI)
     variables, names = sample_variables(1, ("x", "y", "vx", "vy", "omegay"))
-    deck = f"""atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-hard_particles yes
-read_data data.in
-neighbor {0.2 * R!r} bin
-neigh_modify delay 0 every 1 check yes
-{liggghts_hertz_materials(mat, rolling=True)}pair_style gran model hertz tangential history rolling_friction {rolling}
+    head = deck_header(0.2 * R) + liggghts_hertz_materials(mat, rolling=True)
+    deck = f"""{head}pair_style gran model hertz tangential history rolling_friction {rolling}
 pair_coeff * *
 timestep {L_DT!r}
 fix gravi all gravity {G!r} vector 0.0 0.0 -1.0
@@ -335,8 +328,7 @@ thermo {steps}
 run {steps}
 """  # noqa: E501
     stdout = run_deck(LIGGGHTS, workdir, deck)
-    rows = [[float(p) for p in line.split()[1:]] for line in stdout.splitlines()
-            if line.startswith("S ")]
+    rows = sampled_rows(stdout)
     rows = np.array(rows[-(steps // L_EVERY):])
     assert rows.shape == (steps // L_EVERY, 5), stdout[-2000:]
     return rows

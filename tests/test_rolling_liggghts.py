@@ -29,9 +29,11 @@ import pytest
 from peers import (
     LIGGGHTS,
     NEEDS_LIGGGHTS,
+    deck_header,
     liggghts_hertz_materials,
     run_deck,
     sample_variables,
+    sampled_rows,
     write_spheres,
 )
 
@@ -57,17 +59,8 @@ def run_liggghts(workdir: Path, x, v, w, mat: grainsim.Material, rolling: str, s
     write_spheres(workdir / "data.in", x, v, w, RADIUS, mat.density, lo, hi)
     variables, names = sample_variables(n, QUANTITIES)
     materials = liggghts_hertz_materials(mat, rolling=True)
-    deck = f"""atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
-hard_particles yes
-read_data data.in
-neighbor {0.2 * RADIUS!r} bin
-neigh_modify delay 0 every 1 check yes
-{materials}pair_style gran model hertz tangential history rolling_friction {rolling}
+    head = deck_header(0.2 * RADIUS) + materials
+    deck = f"""{head}pair_style gran model hertz tangential history rolling_friction {rolling}
 pair_coeff * *
 timestep {DT!r}
 fix gravi all gravity {G!r} vector 0.0 0.0 -1.0
@@ -80,8 +73,7 @@ thermo {steps}
 run {steps}
 """
     stdout = run_deck(LIGGGHTS, workdir, deck)
-    rows = [[float(p) for p in line.split()[1:]] for line in stdout.splitlines()
-            if line.startswith("S ")]
+    rows = sampled_rows(stdout)
     # fix print also prints at the setup step (0) in some builds: keep the last steps/EVERY.
     rows = np.array(rows[-(steps // EVERY):])
     assert rows.shape == (steps // EVERY, n * len(QUANTITIES)), stdout[-2000:]
