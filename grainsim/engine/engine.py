@@ -97,14 +97,14 @@ class Engine:
         p.register("x", (3,), fill=None, values=o.x, role="state", device=True)
         p.register("v", (3,), fill=None, values=o.v, role="state", device=True)
         p.register("w", (3,), fill=0.0, values=o.w, role="state", device=True)
-        p.register("f", (3,), fill=None, role="state", device=True)
+        # New rows' force is set by append_particles (gravity alone): no fill.
+        p.register("f", (3,), fill=None, values=np.zeros((n, 3)), role="state", device=True)
         p.register("t", (3,), fill=0.0, role="state", device=True)
         p.register("active", (), np.bool_, fill=True, role="state", device=True)
         p.register("images", (3,), np.int64, fill=0, values=o.images, role="state",
                    device=True)
         p.register("vh", (3,), fill=None, role="scratch")   # half-step velocities
         p.register("wh", (3,), fill=None, role="scratch")
-        p.arrays["f"][:] = 0.0
 
         # ---- the parts ----------------------------------------------------------------
         self.neighbours = Neighbours(o.grid, o.cell_size, o.skin, self.box, self.width,
@@ -116,7 +116,7 @@ class Engine:
             # Mesh contacts are searched without periodic images: refuse, not miss them.
             raise ValueError("meshes in a box with periodic axes are not supported: a "
                              "particle near a periodic face would not meet the mesh through it")
-        p.listeners.append(self.meshes)
+        p.listeners.extend((self.neighbours, self.meshes))
         self.boundaries = (self.walls, self.meshes)
         self.sinks = Sinks(p)
         for outlet in o.outlets:
@@ -360,8 +360,6 @@ class Engine:
         a["f"][new] = mass[:, None] * self.gravity
         nb = self.neighbours
         if nb.pairs is not None:
-            old = nb.pairs
-            old.start = np.concatenate([old.start, np.full(len(r), old.start[-1])])
             pairs = nb.build(a["x"], a["active"], a["ids"], a["radii"], a["images"],
                              a["frozen"], p.internal_index())
             nb.adopt(pairs)

@@ -149,6 +149,14 @@ class Neighbours:
         timings["history"] += time.perf_counter() - t1
         return pl
 
+    def particles_grown(self, old: int, new: int) -> None:
+        """The registry grew by rows ``old`` to ``new - 1``: the committed list gets empty
+        rows for them, so the history carry of the next build reads within its bounds
+        (the new particles have no history to carry)."""
+        pl = self.pairs
+        if pl is not None:
+            pl.start = np.concatenate([pl.start, np.full(new - old, pl.start[-1], np.int64)])
+
     # ---- history: double buffered ----------------------------------------------------
     def history_out(self, m: int) -> np.ndarray:
         """The history buffer not holding the committed history, at least ``m`` rows."""
