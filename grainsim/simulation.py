@@ -35,7 +35,7 @@ from .boundaries.mesh import Mesh
 from .engine import observe
 from .engine import state as state_io
 from .engine.cpu_step import CpuStepper
-from .engine.device import cuda_refusal
+from .engine.device import cuda_refusal, host_current
 from .engine.engine import PHASES, Engine
 from .engine.options import (
     DEFAULT_MAX_OVERLAP,
@@ -585,10 +585,7 @@ class Simulation:
 
     def _sync_host(self) -> None:
         """Bring the device's state to the host (``device="cuda"``, when behind)."""
-        engine = self.engine
-        if engine.host_stale:
-            engine.stepper.download()
-            engine.host_stale = False   # only once the download has succeeded
+        host_current(self.engine)
 
     def __repr__(self) -> str:
         return (f"Simulation(n={self.n}, model={self.model!r}, grid={self.grid!r}, "

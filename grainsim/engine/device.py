@@ -16,12 +16,14 @@ from typing import Any
 import numpy as np
 
 from ..contact.devices import cuda_grid_refusal
+from .cpu_step import STEP_STATE
 
 __all__ = ["DEVICE_STATE", "adopt_state", "commit_step", "constants", "cuda_refusal",
            "host_current", "particle_constants", "rebuild", "state"]
 
-#: Per-particle state a device step replaces (internal order), double buffered there.
-DEVICE_STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
+#: Per-particle state a device step replaces (internal order), double buffered there:
+#: the same arrays the CPU step writes.
+DEVICE_STATE = STEP_STATE
 
 
 def cuda_refusal(grid: str, outlets: Sequence[Any], insertions: Sequence[Any],
@@ -121,4 +123,4 @@ def host_current(engine: Any) -> None:
     """Make the host's copy of the state current (download from the stepper holding it)."""
     if engine.host_stale:
         engine.stepper.download()
-        engine.host_stale = False
+        engine.host_stale = False   # only once the download has succeeded

@@ -175,9 +175,6 @@ class Particles:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.arrays[name]
 
-    def __contains__(self, name: object) -> bool:
-        return name in self.arrays
-
     # ---- reorder, growth, commit ---------------------------------------------------
     def permuted(self, perm: np.ndarray, arrays: Mapping[str, np.ndarray]
                  ) -> dict[str, np.ndarray]:

@@ -53,7 +53,7 @@ __all__ = ["DeviceStep"]
 
 #: Per-particle arrays of the step (internal order) kept on the device, double
 #: buffered: a step writes the spare set and commits by swapping.
-_STATE = ("x", "v", "w", "f", "t", "active", "images", "wall_buf", "wall_flag")
+_STATE = seam.DEVICE_STATE
 #: Phases :meth:`DeviceStep.phase_seconds` reports, in step order.
 PHASES = ("integration", "rebuild", "walls", "pairs", "gather")
 #: The kernels a step launches with ``threads_per_block``.
