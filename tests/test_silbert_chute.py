@@ -1,10 +1,12 @@
 """Silbert's chute (``validation/silbert_chute.py``), reduced: the measurements and a short flow.
 
-The full validation runs 60 tau per angle; here the pieces it rests on are
-checked quickly: the exact slab volumes behind the packing fraction, the
-Bagnold fit and the surface height on profiles with known answers, a small
-pile that flows at 26 degrees and slows down steadily at 10 degrees, and
-(with LAMMPS installed) the same short flow in LAMMPS, sphere for sphere.
+The full validation runs 90-180 tau per angle; here the pieces it rests on
+are checked quickly: the exact slab volumes behind the packing fraction, the
+Bagnold fit and the surface height on profiles with known answers, the drift
+between whole windows, the window run in legs (each leg a run from the state
+it began in, the legs' profiles pooling to the window's), a small pile that
+flows at 26 degrees and slows down steadily at 10 degrees, and (with LAMMPS
+installed) the same short flow in LAMMPS, sphere for sphere.
 """
 
 from __future__ import annotations
@@ -69,13 +71,40 @@ def short_flow(theta, seconds, state=None):
 def test_small_pile_flows_then_slows_below_repose():
     flowing = short_flow(26.0, 3.0)
     t, v = flowing["series"].T
-    assert v[-1] > 0.3 and v[-1] > v[len(v) // 2]        # accelerating down the slope
+    # from rest it gains speed down the slope (at 2 tau this thin pile levels off)
+    assert v[-1] > 0.3 and np.all(np.diff(v[:4]) > 0.05)
     # Continued at 10 degrees it slows down steadily (it does not stop within
     # these 5 tau: the validation reports how far from rest its flows get).
     slowed = short_flow(10.0, 5.0, flowing["final"])["series"][:, 1]
     assert np.all(np.diff(slowed) < 0) and slowed[-1] < 0.3 * v[-1]
     phi = flowing["phi"][(flowing["zp"] >= 1.0) & (flowing["zp"] <= 3.0)]
     assert np.all((phi > 0.45) & (phi < 0.65))
+
+
+def test_window_legs_restart_from_their_states_and_pool_to_the_window():
+    """The compare angle's window in legs: each leg is a run from the state it began in."""
+    state = short_flow(24.0, 1.0)["final"]
+    legs = chute.run_flow({"state": state, "theta": 24.0, "time": 2.0, "window": 1.0, "legs": 2})
+    assert len(legs["leg_states"]) == 2 and legs["leg_time"] == 0.5
+    t = legs["series"][:, 0]
+    np.testing.assert_allclose(t, 0.5 * np.arange(1, 5), rtol=1e-12)   # time runs on
+    # the second leg, rerun alone from its state, ends in the same bits
+    alone = [chute.run_flow({"state": leg, "theta": 24.0, "time": 0.5, "window": 0.5})
+             for leg in legs["leg_states"]]
+    for name in ("x", "v", "w"):
+        assert np.array_equal(alone[1]["final"][name], legs["final"][name])
+    assert np.array_equal(alone[0]["final"]["x"], legs["leg_states"][1]["x"])
+    # and the legs' profiles pooled (as LAMMPS's are) are the window's profile
+    both = chute.pooled(alone)
+    np.testing.assert_allclose(both["vx"], legs["vx"], rtol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(both["phi"], legs["phi"], rtol=1e-12)
+    assert both["seconds"] == pytest.approx(alone[0]["seconds"] + alone[1]["seconds"])
+
+
+def test_drift_compares_whole_windows():
+    t = 0.5 * np.arange(1, 161)                      # 80 tau
+    v = np.where(t > 40.0, 1.1, 1.0)
+    assert chute.drift({"series": np.column_stack([t, v])}, 40.0) == pytest.approx(0.1)
 
 
 @NEEDS_LAMMPS

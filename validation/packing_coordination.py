@@ -61,6 +61,7 @@ _spec = importlib.util.spec_from_file_location(
     "silbert_chute", Path(__file__).resolve().parent / "silbert_chute.py")
 chute = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(chute)
+chute.DT = chute.DECK_DT  # the packings keep the deck's time step (this module's own copy)
 
 REST = 1e-3            # d / tau: every bulk sphere slower than this: at rest
 BULK = 3.0             # d kept clear of the base and of the surface

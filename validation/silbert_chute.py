@@ -1,7 +1,8 @@
 """Silbert et al. (2001) chute flow: Bagnold profile, flat density, flow stopping; LAMMPS alongside.
 
-    python validation/silbert_chute.py [--angles 22 24 26] [--layers 16 16 11]
-                                       [--time 60 60 80] [--cell 10] [--stop-angle 18]
+    python validation/silbert_chute.py [--angles 22 24 26] [--layers 20 16 11]
+                                       [--time 120 200 200] [--window 40] [--legs 4]
+                                       [--cell 10] [--dt 2e-4] [--stop-angle 18]
                                        [--base rough|grid] [--no-lammps]
                                        [--out validation/silbert_chute-out]
 
@@ -20,23 +21,28 @@ it and lie below z = 2, frozen with it; ``--base grid`` keeps the deck's grid
 alone (too smooth: the flows slip on it, see ``docs/guides/validation.rst``).
 The cell is smaller than the deck's (42 x 42 x 19 layers) so that the runs
 fit the 10-minute budget: ``--cell`` spheres along x and y (10: a 10.5 d x
-10.5 d cell) and ``--layers`` lattice layers per angle (16: a pile about
-13.7 d deep once it has compacted; 11: about 9.9 d, at 26 degrees, whose
-deeper piles are still accelerating after 100 tau).  Silbert et al. used
-cells of 20 d x 10 d and depths of 10-40 d.
+10.5 d cell) and ``--layers`` lattice layers per angle (20 at 22 degrees: a
+pile about 16.8 d deep once it has compacted, a 13.6 d one slowly loses
+speed there; 16 at 24: 13.9 d; 11 at 26: 10.1 d, deeper piles are still
+accelerating after 100 tau).  Silbert et al. used cells of 20 d x 10 d and
+depths of 10-40 d.  The time step is ``--dt`` (2e-4, 25 steps per contact;
+the deck's is 1e-4) so that the flows can run the 200 tau they take to
+become steady at 24 and 26 degrees within the budget.
 
 Runs (two processes side by side, one thread each):
 
 1. ``--angles`` (22, 24, 26 degrees), each from the lattice at rest for
-   ``--time`` tau (60, 60, 80).  Averages over the last ``--window`` tau (a
-   sample every 0.5 tau): the downslope velocity ``vx(z)`` of the flowing
-   spheres in bins of 0.5 d of centre height above the base (``z0``, the
-   mean centre height of the base's top spheres, is z = 0), and the solid
-   fraction ``phi(z)`` (each sphere's exact volume in each slab of 1 d, base
-   included).  The flow height ``h`` is where ``phi`` falls to half its
-   bulk value.  Steady: the mean velocity over the first and the second half
-   of the window differ by the stated "drift", read against the "scatter"
-   of its means over the window's four quarters (:func:`scatter`).
+   ``--time`` tau (120, 200, 200: the flows at 24 and 26 degrees climb for
+   about 140 tau before they hold steady).  Averages over the last ``--window``
+   tau (40; a sample every 0.5 tau): the downslope velocity ``vx(z)`` of
+   the flowing spheres in bins of 0.5 d of centre height above the base
+   (``z0``, the mean centre height of the base's top spheres, is z = 0), and
+   the solid fraction ``phi(z)`` (each sphere's exact volume in each slab of
+   1 d, base included).  The flow height ``h`` is where ``phi`` falls to
+   half its bulk value.  Steady: the mean velocity over the window and over
+   the window before it differ by the stated "drift" (:func:`drift`), read
+   against the "scatter" of its means over the window's four quarters
+   (:func:`scatter`).
 2. **Bagnold**: ``vx(z) = v_s + c (h^{3/2} - (h - z)^{3/2})``
    fitted by least squares (``v_s`` the slip at the base, ``c`` the
    amplitude; ``h`` fixed by the density profile) over the bulk,
@@ -50,13 +56,18 @@ Runs (two processes side by side, one thread each):
 3. **Stopping** (h_stop): the 22-degree flow, continued at ``--stop-angle``
    (below the angle of repose theta_r, about 20 degrees in Silbert et al.'s
    system), must come to rest: the mean velocity after ``--stop-time`` tau.
-4. **LAMMPS** (Debian's ``lmp``, when installed): from the state the
-   24-degree run ends in, LAMMPS and grainsim each run ``--compare-time``
-   tau further (40; same state, empty shear history in both); the profiles
-   ``vx(z)``, averaged over that stretch, are compared bin by bin over the
-   bulk (2 <= z <= h - 2; tolerance 2 %).  The flow is chaotic (the two
-   codes' trajectories part after a fraction of a tau, from rounding), so
-   the agreement is statistical: it is limited by the averaging.
+4. **LAMMPS** (Debian's ``lmp``, when installed), at ``--compare-angle``
+   (24): the window of that run is run as ``--legs`` (4) legs of 10 tau,
+   each a new simulation from the state the run was in when the leg began
+   (empty shear history), and LAMMPS runs the same legs from the same
+   states; the profiles ``vx(z)`` of the window, pooled over the legs, are
+   compared bin by bin over the bulk (2 <= z <= h - 2; tolerance 2 % of the
+   largest velocity).  The flow is chaotic (the two codes' trajectories
+   part after a fraction of a tau, from rounding), so the agreement is
+   statistical; starting the legs alike keeps the slow fluctuations of the
+   mean flow (tens of tau) common to both codes, so that what is compared
+   is what the two do with the same flow over 10 tau, not two samples of
+   its wandering.
 
 Silbert, Ertas, Grest, Halsey, Levine and Plimpton, "Granular flow down an
 inclined plane: Bagnold scaling and rheology", Phys. Rev. E 64, 051302 (2001).
@@ -92,7 +103,8 @@ import grainsim
 
 DENSITY = 6.0 / math.pi          # mass 1 for diameter 1 (the deck's 1.9098593)
 KN, GAMMA_N, MU = 2e5, 50.0, 0.5
-DT, SKIN, SPACING, JITTER = 1e-4, 0.1, 1.05, 0.2
+DECK_DT = 1e-4                    # bench/in.chute's time step (tau); a contact lasts 5e-3
+DT, SKIN, SPACING, JITTER = 2e-4, 0.1, 1.05, 0.2  # DT: --dt
 BASE_PILE, BASE_SETTLE, BASE_CUT = 4, 6.0, 2.0  # rough base: spheres per grid site, tau of
 #                                               collapse, height (d) frozen below
 SAMPLE = 0.5                      # tau between samples
@@ -153,8 +165,8 @@ def base_state(cell: int, seed: int = 4767, rough: bool = True) -> dict:
         x = np.vstack([base, pile])
         frozen = np.arange(len(x)) < len(base)
         sim = simulation({"x": x, "v": np.zeros_like(x), "w": np.zeros_like(x),
-                          "frozen": frozen, "length": length, "top": 40.0}, 0.0)
-        sim.run(round(BASE_SETTLE / DT))
+                          "frozen": frozen, "length": length, "top": 40.0}, 0.0, dt=DECK_DT)
+        sim.run(round(BASE_SETTLE / DECK_DT))  # the deck's step: the same base whatever --dt
         xs = sim.positions
         base = xs[frozen | (xs[:, 2] < BASE_CUT)]
         z0 = float(base[base[:, 2] > BASE_CUT - 1.0, 2].mean())
@@ -185,14 +197,16 @@ def initial_state(cell: int | dict, layers: int, seed: int = 4767, rough: bool =
             "length": length, "top": top + SPACING * (layers + 1) + 30.0}
 
 
-def simulation(state: dict, theta: float, friction: float = MU) -> grainsim.Simulation:
+def simulation(state: dict, theta: float, friction: float = MU,
+               dt: float | None = None) -> grainsim.Simulation:
+    """The chute at ``theta`` degrees from ``state``, time step ``dt`` (default ``DT``)."""
     t = math.radians(theta)
     n = len(state["x"])
     return grainsim.Simulation.from_arrays(
         state["x"], np.full(n, 0.5), velocities=state["v"], angular_velocities=state["w"],
         box=((0.0, 0.0, -1.0), (state["length"], state["length"], state["top"])),
         periodic=("x", "y"), walls=(), material=material(friction), frozen=state["frozen"],
-        model="hooke", grid="center", skin=SKIN, dt=DT,
+        model="hooke", grid="center", skin=SKIN, dt=DT if dt is None else dt,
         gravity=(math.sin(t), 0.0, -math.cos(t)), threads=1)
 
 
@@ -227,6 +241,14 @@ class Profiles:
         self.vol += slab_volumes(z_all, 0.5, self.pedges)
         self.samples += 1
 
+    def merge(self, other: Profiles) -> Profiles:
+        """These samples and ``other``'s (same bins), pooled: a new :class:`Profiles`."""
+        pooled = Profiles.__new__(Profiles)
+        pooled.vedges, pooled.pedges, pooled.area = self.vedges, self.pedges, self.area
+        for name in ("vsum", "count", "vol", "samples"):
+            setattr(pooled, name, getattr(self, name) + getattr(other, name))
+        return pooled
+
     def result(self) -> dict:
         with np.errstate(invalid="ignore", divide="ignore"):
             vx = self.vsum / self.count
@@ -236,31 +258,52 @@ class Profiles:
                 "zp": 0.5 * (self.pedges[:-1] + self.pedges[1:]), "phi": phi}
 
 
+def snapshot(sim: grainsim.Simulation, state: dict) -> dict:
+    """``sim``'s state as an :func:`initial_state` dict (centres wrapped into the cell)."""
+    snap = {"x": sim.unwrapped_positions.copy(), "v": sim.velocities.copy(),
+            "w": sim.angular_velocities.copy(), "frozen": state["frozen"],
+            "z0": state.get("z0", 0.0), "length": state["length"], "top": state["top"]}
+    snap["x"][:, :2] = np.mod(snap["x"][:, :2], state["length"])
+    return snap
+
+
 def run_flow(job: dict) -> dict:
-    """One angle: ``time`` tau from ``state``; profiles over the last ``window`` tau."""
+    """One angle: ``time`` tau from ``state``; profiles over the last ``window`` tau.
+
+    With ``legs`` > 1 (:func:`main` runs 4) the window is run as that many
+    legs of equal length, each from the state the run was in when it began
+    (a new simulation, empty shear history), and those states are returned
+    in ``leg_states``: LAMMPS runs the same legs from them
+    (:func:`run_lammps_window`), so the two codes start every leg alike.
+    """
     t0 = time.perf_counter()
     state = job["state"]
     sim = simulation(state, job["theta"])
     frozen = state["frozen"]
     z0 = state.get("z0", 0.0)
     prof = Profiles(state["length"], state["top"] - 30.0 - z0)
-    series = []
+    series, leg_states = [], []
     steps_sample = round(SAMPLE / DT)
     n_samples = round(job["time"] / SAMPLE)
-    start_avg = n_samples - round(job["window"] / SAMPLE)
+    per_window = round(job["window"] / SAMPLE)
+    start_avg = n_samples - per_window
+    legs = job.get("legs", 1)
+    leg_starts = {start_avg + k * per_window // legs for k in range(legs)} if legs > 1 else set()
+    elapsed, steps = 0.0, 0                   # of the simulations before the current one
     for k in range(n_samples):
+        if k in leg_starts:
+            leg_states.append(snapshot(sim, state))
+            elapsed, steps = elapsed + sim.time, steps + sim.step_count
+            sim = simulation(leg_states[-1], job["theta"])
         sim.run(steps_sample)
         z, v = sim.positions[:, 2] - z0, sim.velocities[:, 0]
-        series.append((sim.time, float(v[~frozen].mean())))
+        series.append((elapsed + sim.time, float(v[~frozen].mean())))
         if k >= start_avg:
             prof.add(z[~frozen], v[~frozen], z)
-    out = {"theta": job["theta"], "series": np.array(series), **prof.result(),
-           "seconds": time.perf_counter() - t0, "steps": sim.step_count,
-           "final": {"x": sim.unwrapped_positions.copy(), "v": sim.velocities.copy(),
-                     "w": sim.angular_velocities.copy(), "frozen": frozen, "z0": z0,
-                     "length": state["length"], "top": state["top"]}}
-    out["final"]["x"][:, :2] = np.mod(out["final"]["x"][:, :2], state["length"])
-    return out
+    return {"theta": job["theta"], "series": np.array(series), **prof.result(), "profiles": prof,
+            "seconds": time.perf_counter() - t0, "steps": steps + sim.step_count,
+            "final": snapshot(sim, state), "leg_states": leg_states,
+            "leg_time": job["window"] / legs}
 
 
 # --------------------------------------------------------------------------- LAMMPS
@@ -332,15 +375,20 @@ def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
         rows = np.array([line.split() for line in lines[k:]], dtype=np.float64)
         flowing = rows[:, 1] == 1
         prof.add(rows[flowing, 2] - z0, rows[flowing, 3], rows[:, 2] - z0)
-    return {**prof.result(), "seconds": time.perf_counter() - t0}
+    return {**prof.result(), "profiles": prof, "seconds": time.perf_counter() - t0}
 
 
-def compare_job(job: dict) -> dict:
-    """grainsim and LAMMPS from the same state for the same time."""
-    g = run_flow({"state": job["state"], "theta": job["theta"], "time": job["time"],
-                  "window": job["time"]})
-    lam = run_lammps_window(job["state"], job["theta"], job["time"]) if job["lammps"] else None
-    return {"grainsim": g, "lammps": lam}
+def lammps_leg(job: dict) -> dict:
+    """:func:`run_lammps_window` of one leg (a pool job)."""
+    return run_lammps_window(job["state"], job["theta"], job["time"])
+
+
+def pooled(legs: list[dict]) -> dict:
+    """The profiles of several runs' samples pooled, and their seconds summed."""
+    prof = legs[0]["profiles"]
+    for leg in legs[1:]:
+        prof = prof.merge(leg["profiles"])
+    return {**prof.result(), "profiles": prof, "seconds": sum(leg["seconds"] for leg in legs)}
 
 
 # --------------------------------------------------------------------------- analysis
@@ -390,20 +438,25 @@ def density_flatness(res: dict, h: float) -> dict:
 
 
 def drift(res: dict, window: float) -> float:
+    """Mean velocity over the last ``window`` tau against the ``window`` before it, minus 1.
+
+    Whole windows, not halves of one: at 24-26 degrees the mean velocity of
+    these small cells oscillates by a few per cent with a period of about 45
+    tau even when steady, and a window of 40 tau averages over most of one.
+    """
     t, v = res["series"].T
-    tail = t > t[-1] - window
-    half = tail & (t > t[-1] - window / 2)
-    first = tail & ~half
-    return float(v[half].mean() / v[first].mean() - 1.0)
+    last = t > t[-1] - window
+    before = (t > t[-1] - 2.0 * window) & ~last
+    return float(v[last].mean() / v[before].mean() - 1.0)
 
 
 def scatter(res: dict, window: float, blocks: int = 4) -> float:
     """Fluctuation of the mean velocity: the spread of its means over parts of the window.
 
-    The standard deviation of the block means over their mean (4 blocks of 5
-    tau for a window of 20 tau): the noise against which ``drift`` is read
+    The standard deviation of the block means over their mean (4 blocks of 10
+    tau for a window of 40 tau): the noise against which ``drift`` is read
     (a flow of 1,100-1,600 spheres in a 10.5 d cell fluctuates by a few per
-    cent from one 5 tau to the next even when steady).
+    cent from one 10 tau to the next even when steady).
     """
     t, v = res["series"].T
     means = np.array([part.mean() for part in np.array_split(v[t > t[-1] - window], blocks)])
@@ -446,29 +499,40 @@ def per_angle(a: argparse.Namespace, name: str) -> dict:
 
 
 def main() -> None:
+    global DT
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cell", type=int, default=10, help="spheres along x and y")
+    parser.add_argument("--dt", type=float, default=DT,
+                        help="time step (tau); the deck's is 1e-4, a contact lasts 5e-3")
     parser.add_argument("--angles", type=float, nargs="+", default=[22.0, 24.0, 26.0])
-    parser.add_argument("--layers", type=int, nargs="+", default=[16, 16, 11],
+    parser.add_argument("--layers", type=int, nargs="+", default=[20, 16, 11],
                         help="lattice layers of the pile: one per angle, or one for all")
-    parser.add_argument("--time", type=float, nargs="+", default=[60.0, 60.0, 80.0],
+    parser.add_argument("--time", type=float, nargs="+", default=[120.0, 200.0, 200.0],
                         help="tau run at each angle: one per angle, or one for all")
-    parser.add_argument("--window", type=float, default=20.0, help="tau averaged")
+    parser.add_argument("--window", type=float, default=40.0, help="tau averaged")
+    parser.add_argument("--legs", type=int, default=4,
+                        help="legs of the window at the compare angle (LAMMPS runs each)")
     parser.add_argument("--compare-angle", type=float, default=24.0)
-    parser.add_argument("--compare-time", type=float, default=40.0)
     parser.add_argument("--stop-angle", type=float, default=18.0)
-    parser.add_argument("--stop-time", type=float, default=30.0)
+    parser.add_argument("--stop-time", type=float, default=40.0)
     parser.add_argument("--base", choices=("rough", "grid"), default="rough",
                         help="rough: the grid with a frozen random layer on it; grid: the deck's")
     parser.add_argument("--no-lammps", action="store_true")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("validation/silbert_chute-out"))
     a = parser.parse_args()
+    DT = a.dt  # before the pool forks its workers, which inherit it
     lammps = not a.no_lammps and shutil.which("lmp") is not None
     if not a.no_lammps and not lammps:
         print("lmp not found: the LAMMPS comparison is skipped", file=sys.stderr)
-    a.out.mkdir(parents=True, exist_ok=True)
     layers, runs = (per_angle(a, name) for name in ("layers", "time"))
+    if a.compare_angle not in a.angles:
+        raise SystemExit(f"--compare-angle {a.compare_angle:g} is not one of --angles")
+    short = [th for th in a.angles if runs[th] < 2.0 * a.window]
+    if short:  # the drift compares the window with the one before it
+        raise SystemExit(f"--time must be at least twice --window ({2.0 * a.window:g} tau); "
+                         f"not at {', '.join(f'{th:g}' for th in short)} degrees")
+    a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results = {}
     with ProcessPoolExecutor(a.workers) as pool:
@@ -479,25 +543,28 @@ def main() -> None:
               f"{base['z0']:.2f}); cell {base['length']:.2f} d x {base['length']:.2f} d; "
               + ", ".join(f"{th:g} deg: {int((~states[layers[th]]['frozen']).sum())} flowing "
                           f"for {runs[th]:g} tau" for th in a.angles)
-              + f"; {a.workers} workers")
-        # the runs the comparison and the stop continue first, the longest next
-        first = sorted(a.angles, key=lambda th: (th not in (a.compare_angle, min(a.angles)),
+              + f"; {a.workers} workers", flush=True)
+        # the compare angle's run first (LAMMPS continues it), then the one the stop
+        # continues, then the rest, longest first
+        first = sorted(a.angles, key=lambda th: (th != a.compare_angle, th != min(a.angles),
                                                  -runs[th] * len(states[layers[th]]["x"])))
         futures = {th: pool.submit(run_flow, {"state": states[layers[th]], "theta": th,
-                                              "time": runs[th], "window": a.window})
+                                              "time": runs[th], "window": a.window,
+                                              "legs": a.legs if th == a.compare_angle else 1})
                    for th in first}
-        results[a.compare_angle] = futures[a.compare_angle].result()
-        comp = pool.submit(compare_job, {
-            "state": results[a.compare_angle]["final"], "theta": a.compare_angle,
-            "time": a.compare_time, "lammps": lammps})
         results[min(a.angles)] = futures[min(a.angles)].result()
         stop = pool.submit(run_flow, {"state": results[min(a.angles)]["final"],
                                       "theta": a.stop_angle, "time": a.stop_time,
                                       "window": min(5.0, a.stop_time)})
+        results[a.compare_angle] = futures[a.compare_angle].result()
+        legs = [pool.submit(lammps_leg, {"state": leg, "theta": a.compare_angle,
+                                         "time": results[a.compare_angle]["leg_time"]})
+                for leg in results[a.compare_angle]["leg_states"]] if lammps else []
         for th in first:
             results[th] = futures[th].result()
-        comp = comp.result()
-        comp["stop"] = stop.result()
+        comp = {"grainsim": results[a.compare_angle],
+                "lammps": pooled([leg.result() for leg in legs]) if legs else None,
+                "stop": stop.result()}
     rows = [analyse(results[th], a.window) for th in sorted(a.angles)]
     stop = comp["stop"]
     t_stop, v_stop = stop["series"].T
@@ -506,8 +573,8 @@ def main() -> None:
                 "stopped": bool(abs(v_stop[-1]) < STOPPED),
                 "rest_after": next((float(t) for t, v in zip(t_stop, v_stop)
                                     if abs(v) < STOPPED), None)}
-    lines = ["| theta (deg) | run (tau) | h (d) | mean vx | drift over window | "
-             "5-tau scatter | Bagnold R^2 | "
+    lines = ["| theta (deg) | run (tau) | h (d) | mean vx | drift (window / one before) | "
+             "10-tau scatter | Bagnold R^2 | "
              "bins | slip | c | best exponent | linear R^2 | phi (bulk) | phi max dev | run (s) |",
              "|" + "---|" * 15]
     for r in rows:
@@ -525,14 +592,14 @@ def main() -> None:
     if comp["lammps"] is not None:
         h = surface_height(comp["grainsim"])
         cmp_row = profile_difference(comp["grainsim"], comp["lammps"], h)
-        lines += ["", f"LAMMPS at {a.compare_angle:g} degrees, {a.compare_time:g} tau from the "
-                  f"same state: mean vx {cmp_row['mean_vx_grainsim']:.4f} (grainsim), "
+        lines += ["", f"LAMMPS at {a.compare_angle:g} degrees, over the last {a.window:g} tau "
+                  f"as {a.legs} legs of {a.window / a.legs:g} tau, each from the state grainsim "
+                  f"began it in: mean vx {cmp_row['mean_vx_grainsim']:.4f} (grainsim), "
                   f"{cmp_row['mean_vx_lammps']:.4f} (LAMMPS); vx(z) over the "
                   f"{cmp_row['bins']} bulk bins (2 <= z <= h - 2 = {h - 2:.1f}) within "
                   f"{cmp_row['worst']:.2%} bin by bin (mean {cmp_row['mean']:.2%}), largest "
                   f"difference {cmp_row['of_surface']:.2%} of the largest velocity; LAMMPS "
-                  f"took {comp['lammps']['seconds']:.0f} s, grainsim "
-                  f"{comp['grainsim']['seconds']:.0f} s."]
+                  f"took {comp['lammps']['seconds']:.0f} s for its legs."]
     lines += ["", f"Total {time.perf_counter() - t0:.0f} s."]
     table = "\n".join(lines)
     print(table)
@@ -606,7 +673,7 @@ def plot(a, results, rows, comp) -> None:
             ax4.plot(r["vx"][ok], r["zv"][ok], style, ms=4, label=name)
         ax4.legend()
     ax4.set_xlabel("vx (d / tau)")
-    ax4.set_title(f"{a.compare_angle:g} deg, {a.compare_time:g} tau from one state")
+    ax4.set_title(f"{a.compare_angle:g} deg, last {a.window:g} tau, {a.legs} legs")
     fig.tight_layout()
     fig.savefig(a.out / "silbert_chute.png", dpi=110)
 
