@@ -11,7 +11,7 @@ version).  The setup of LAMMPS's ``bench/in.chute`` as the peer deck
 ``lammps-chute.in`` builds it, in its reduced units (diameter d = 1, mass 1,
 g = 1, time unit tau = sqrt(d / g)): ``gran/hooke/history`` with
 kn = 2e5, kt = 2/7 kn, gamma_n = 50, no tangential damping (dampflag 0),
-mu = 0.5, dt = 1e-4; flowing spheres on a simple cubic lattice of spacing
+mu = 0.5 (the deck: dt = 1e-4); flowing spheres on a simple cubic lattice of spacing
 1.05 above a frozen base; periodic in x and y, open top; gravity tilted by
 theta (x downslope).  The base (:func:`base_state`): the deck's square grid
 of frozen spheres (spacing 1.05, jittered by up to 0.2 in x and y) and, with
