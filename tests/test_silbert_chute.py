@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 from peers import NEEDS_LAMMPS
 
+import grainsim
+
 spec = importlib.util.spec_from_file_location(
     "silbert_chute", Path(__file__).resolve().parent.parent / "validation" / "silbert_chute.py")
 chute = importlib.util.module_from_spec(spec)
@@ -99,6 +101,29 @@ def test_window_legs_restart_from_their_states_and_pool_to_the_window():
     np.testing.assert_allclose(both["vx"], legs["vx"], rtol=1e-12, equal_nan=True)
     np.testing.assert_allclose(both["phi"], legs["phi"], rtol=1e-12)
     assert both["seconds"] == pytest.approx(alone[0]["seconds"] + alone[1]["seconds"])
+
+
+def head_on_restitution(dt):
+    """Two of the chute's spheres meeting head on at 1 d / tau: the restitution at ``dt``."""
+    x = np.array([[5.0, 5.0, 5.0], [6.0001, 5.0, 5.0]])
+    sim = grainsim.Simulation.from_arrays(
+        x, np.full(2, 0.5), velocities=np.array([[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]),
+        box=((0.0, 0.0, 0.0), (20.0, 20.0, 20.0)), walls=(), material=chute.material(),
+        model="hooke", grid="center", skin=chute.SKIN, dt=dt, gravity=(0.0, 0.0, 0.0),
+        threads=1)
+    sim.run(round(0.05 / dt))                         # ten contact times
+    return float(sim.velocities[1, 0] - sim.velocities[0, 0])
+
+
+def test_the_larger_time_step_keeps_the_contact_law():
+    """The validation's dt (25 steps per contact) against the deck's (50): the restitution."""
+    meff, gamma = 0.5, chute.GAMMA_N                  # hooke: damping meff * gamma_n
+    omega = math.sqrt(chute.KN / meff - (gamma / 2.0) ** 2)
+    exact = math.exp(-gamma / 2.0 * math.pi / omega)  # 0.8831
+    at_dt, at_deck = head_on_restitution(chute.DT), head_on_restitution(chute.DECK_DT)
+    assert at_dt == pytest.approx(exact, rel=5e-3)    # 0.8806
+    assert at_deck == pytest.approx(exact, rel=5e-3)  # 0.8863
+    assert at_dt == pytest.approx(at_deck, rel=1e-2)
 
 
 def test_drift_compares_whole_windows():

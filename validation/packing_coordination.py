@@ -61,7 +61,6 @@ _spec = importlib.util.spec_from_file_location(
     "silbert_chute", Path(__file__).resolve().parent / "silbert_chute.py")
 chute = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(chute)
-chute.DT = chute.DECK_DT  # the packings keep the deck's time step (this module's own copy)
 
 REST = 1e-3            # d / tau: every bulk sphere slower than this: at rest
 BULK = 3.0             # d kept clear of the base and of the surface
@@ -86,10 +85,10 @@ def pour(job: dict) -> dict:
     frozen = np.arange(len(x)) < len(floor["base"])
     sim = chute.simulation({"x": x, "v": np.zeros_like(x), "w": np.zeros_like(x),
                             "frozen": frozen, "length": length, "top": top + depth + 10.0},
-                           0.0, friction=mu)
+                           0.0, friction=mu, dt=chute.DECK_DT)  # the deck's step
     # the highest sphere lands after sqrt(2 depth) tau: no measure before the pile is built
-    sim.run(round(math.ceil(math.sqrt(2.0 * (depth + 1.0)) + 1.0) / chute.DT))
-    steps = round(1.0 / chute.DT)
+    sim.run(round(math.ceil(math.sqrt(2.0 * (depth + 1.0)) + 1.0) / chute.DECK_DT))
+    steps = round(1.0 / chute.DECK_DT)
     while True:
         sim.run(steps)
         m = measure(sim, frozen, z0, length)

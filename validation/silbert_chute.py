@@ -87,6 +87,7 @@ prints the tables.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import math
 import shutil
@@ -199,7 +200,7 @@ def initial_state(cell: int | dict, layers: int, seed: int = 4767, rough: bool =
 
 def simulation(state: dict, theta: float, friction: float = MU,
                dt: float | None = None) -> grainsim.Simulation:
-    """The chute at ``theta`` degrees from ``state``, time step ``dt`` (default ``DT``)."""
+    """The chute at ``theta`` degrees from ``state``, time step ``dt`` (tau; default ``DT``)."""
     t = math.radians(theta)
     n = len(state["x"])
     return grainsim.Simulation.from_arrays(
@@ -243,8 +244,7 @@ class Profiles:
 
     def merge(self, other: Profiles) -> Profiles:
         """These samples and ``other``'s (same bins), pooled: a new :class:`Profiles`."""
-        pooled = Profiles.__new__(Profiles)
-        pooled.vedges, pooled.pedges, pooled.area = self.vedges, self.pedges, self.area
+        pooled = copy.copy(self)
         for name in ("vsum", "count", "vol", "samples"):
             setattr(pooled, name, getattr(self, name) + getattr(other, name))
         return pooled
@@ -275,35 +275,36 @@ def run_flow(job: dict) -> dict:
     (a new simulation, empty shear history), and those states are returned
     in ``leg_states``: LAMMPS runs the same legs from them
     (:func:`run_lammps_window`), so the two codes start every leg alike.
+    ``dt``: the time step (default ``DT``).
     """
     t0 = time.perf_counter()
     state = job["state"]
-    sim = simulation(state, job["theta"])
+    dt = job.get("dt", DT)
+    sim = simulation(state, job["theta"], dt=dt)
     frozen = state["frozen"]
     z0 = state.get("z0", 0.0)
     prof = Profiles(state["length"], state["top"] - 30.0 - z0)
     series, leg_states = [], []
-    steps_sample = round(SAMPLE / DT)
+    steps_sample = round(SAMPLE / dt)
     n_samples = round(job["time"] / SAMPLE)
     per_window = round(job["window"] / SAMPLE)
     start_avg = n_samples - per_window
     legs = job.get("legs", 1)
     leg_starts = {start_avg + k * per_window // legs for k in range(legs)} if legs > 1 else set()
-    elapsed, steps = 0.0, 0                   # of the simulations before the current one
+    elapsed = 0.0                             # tau of the simulations before the current one
     for k in range(n_samples):
         if k in leg_starts:
             leg_states.append(snapshot(sim, state))
-            elapsed, steps = elapsed + sim.time, steps + sim.step_count
-            sim = simulation(leg_states[-1], job["theta"])
+            elapsed += sim.time
+            sim = simulation(leg_states[-1], job["theta"], dt=dt)
         sim.run(steps_sample)
         z, v = sim.positions[:, 2] - z0, sim.velocities[:, 0]
         series.append((elapsed + sim.time, float(v[~frozen].mean())))
         if k >= start_avg:
             prof.add(z[~frozen], v[~frozen], z)
     return {"theta": job["theta"], "series": np.array(series), **prof.result(), "profiles": prof,
-            "seconds": time.perf_counter() - t0, "steps": steps + sim.step_count,
-            "final": snapshot(sim, state), "leg_states": leg_states,
-            "leg_time": job["window"] / legs}
+            "seconds": time.perf_counter() - t0, "final": snapshot(sim, state),
+            "leg_states": leg_states, "leg_time": job["window"] / legs}
 
 
 # --------------------------------------------------------------------------- LAMMPS
@@ -324,7 +325,7 @@ def write_lammps_data(path: Path, state: dict) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def lammps_deck(theta: float, steps: int, every: int) -> str:
+def lammps_deck(theta: float, steps: int, every: int, dt: float) -> str:
     return f"""units           lj
 atom_style      sphere
 boundary        p p fm
@@ -335,7 +336,7 @@ pair_style      gran/hooke/history {KN} NULL {GAMMA_N} NULL {MU} 0
 pair_coeff      * *
 neighbor        {SKIN} bin
 neigh_modify    every 1 delay 0 check yes
-timestep        {DT}
+timestep        {dt}
 group           bottom type 2
 group           active subtract all bottom
 neigh_modify    exclude group bottom bottom
@@ -349,15 +350,15 @@ run             {steps}
 """
 
 
-def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
-    """LAMMPS from ``state`` for ``seconds`` tau; the same profiles as grainsim's."""
+def run_lammps_window(state: dict, theta: float, seconds: float, dt: float = DT) -> dict:
+    """LAMMPS from ``state`` for ``seconds`` tau at time step ``dt``; grainsim's profiles."""
     t0 = time.perf_counter()
-    every = round(SAMPLE / DT)
+    every = round(SAMPLE / dt)
     steps = round(seconds / SAMPLE) * every
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         write_lammps_data(folder / "state.data", state)
-        (folder / "in.deck").write_text(lammps_deck(theta, steps, every))
+        (folder / "in.deck").write_text(lammps_deck(theta, steps, every, dt))
         done = subprocess.run(["lmp", "-in", "in.deck", "-log", "log.lammps", "-screen", "none"],
                               cwd=folder, capture_output=True, text=True)
         if done.returncode != 0:
@@ -376,11 +377,6 @@ def run_lammps_window(state: dict, theta: float, seconds: float) -> dict:
         flowing = rows[:, 1] == 1
         prof.add(rows[flowing, 2] - z0, rows[flowing, 3], rows[:, 2] - z0)
     return {**prof.result(), "profiles": prof, "seconds": time.perf_counter() - t0}
-
-
-def lammps_leg(job: dict) -> dict:
-    """:func:`run_lammps_window` of one leg (a pool job)."""
-    return run_lammps_window(job["state"], job["theta"], job["time"])
 
 
 def pooled(legs: list[dict]) -> dict:
@@ -499,7 +495,6 @@ def per_angle(a: argparse.Namespace, name: str) -> dict:
 
 
 def main() -> None:
-    global DT
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cell", type=int, default=10, help="spheres along x and y")
     parser.add_argument("--dt", type=float, default=DT,
@@ -521,7 +516,6 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("validation/silbert_chute-out"))
     a = parser.parse_args()
-    DT = a.dt  # before the pool forks its workers, which inherit it
     lammps = not a.no_lammps and shutil.which("lmp") is not None
     if not a.no_lammps and not lammps:
         print("lmp not found: the LAMMPS comparison is skipped", file=sys.stderr)
@@ -550,15 +544,16 @@ def main() -> None:
                                                  -runs[th] * len(states[layers[th]]["x"])))
         futures = {th: pool.submit(run_flow, {"state": states[layers[th]], "theta": th,
                                               "time": runs[th], "window": a.window,
+                                              "dt": a.dt,
                                               "legs": a.legs if th == a.compare_angle else 1})
                    for th in first}
         results[min(a.angles)] = futures[min(a.angles)].result()
         stop = pool.submit(run_flow, {"state": results[min(a.angles)]["final"],
                                       "theta": a.stop_angle, "time": a.stop_time,
-                                      "window": min(5.0, a.stop_time)})
+                                      "window": min(5.0, a.stop_time), "dt": a.dt})
         results[a.compare_angle] = futures[a.compare_angle].result()
-        legs = [pool.submit(lammps_leg, {"state": leg, "theta": a.compare_angle,
-                                         "time": results[a.compare_angle]["leg_time"]})
+        legs = [pool.submit(run_lammps_window, leg, a.compare_angle,
+                            results[a.compare_angle]["leg_time"], a.dt)
                 for leg in results[a.compare_angle]["leg_states"]] if lammps else []
         for th in first:
             results[th] = futures[th].result()
@@ -616,14 +611,11 @@ def main() -> None:
             for z, v, n in zip(r["zv"], r["vx"], r["per_sample"]):
                 if n > 0:
                     writer.writerow(["grainsim", th, f"{z:g}", f"{v:.6g}", f"{n:.2f}"])
-        for name in ("grainsim", "lammps"):
-            r = comp[name]
-            if r is None:
-                continue
-            for z, v, n in zip(r["zv"], r["vx"], r["per_sample"]):
-                if n > 0:
-                    writer.writerow([f"{name}-compare", a.compare_angle, f"{z:g}", f"{v:.6g}",
-                                     f"{n:.2f}"])
+        r = comp["lammps"]  # (grainsim's window there is its row above)
+        for z, v, n in zip(r["zv"], r["vx"], r["per_sample"]) if r is not None else ():
+            if n > 0:
+                writer.writerow(["lammps-compare", a.compare_angle, f"{z:g}", f"{v:.6g}",
+                                 f"{n:.2f}"])
     with open(a.out / "series.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["run", "theta", "time", "mean_vx"])
